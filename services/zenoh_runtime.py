@@ -38,9 +38,11 @@ per host does the work.
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
+import uuid
 from dataclasses import dataclass
 
 from protocol.keys import validate_prefix
@@ -54,6 +56,10 @@ __all__ = ["LoopKeys", "NodeHost", "Coordinator", "TelemetryCollector", "Runtime
 #: How long a host or the coordinator waits for the next message before it
 #: declares the run stuck (a liveness guard, never a correctness timing).
 STALL_TIMEOUT = 60.0
+#: Wall seconds between the coordinator's repeats of a rejoin setup until the
+#: restarted host answers ``ready`` (its subscriptions may reach the router
+#: after its ``hello`` does: the two travel on different lanes).
+REJOIN_RETRY = 0.25
 
 
 class RuntimeTimeout(RuntimeError):
@@ -161,6 +167,10 @@ class NodeHost:
         self._token = session.liveliness().declare_token(keys.alive(name))
         self.node = None
         self.dropped_payloads = 0
+        #: this process's life of the host: telemetry and the final report carry it,
+        #: so the recorder can tell a restarted host's records from its first life's
+        self.instance = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._served: set = set()
 
     # -- callbacks: hand off only -----------------------------------------
     def _on_data(self, sample) -> None:
@@ -199,8 +209,8 @@ class NodeHost:
                 continue  # a rejoin message for another host
             if msg.get("op") == "exit":
                 return
-            if msg.get("op") == "setup":
-                self._run(msg)
+            if msg.get("op") == "setup" and msg.get("run") not in self._served:
+                self._run(msg)  # a repeated setup of a run already served is ignored
 
     def report_error(self, exc: BaseException) -> None:
         """Tell the coordinator this host failed (it raises instead of waiting)."""
@@ -218,6 +228,7 @@ class NodeHost:
     # -- one run --------------------------------------------------------------
     def _run(self, setup: dict) -> None:
         run = setup["run"]
+        self._served.add(run)
         self.node = self.factory(setup)
         self._timer = None
         self._sent_seq = 0
@@ -230,12 +241,25 @@ class NodeHost:
         else:
             self._run_wall(run, setup)
 
-    def _flush_telemetry(self, run: int) -> None:
-        """Publish the records gathered since the last flush as one message."""
-        if self._tel_buf:
-            self._tel.put(dumps({"run": run, "node": self.name, "seq": self._tel_seq, "recs": self._tel_buf}))
+    def _flush_telemetry(self, run: int, last: bool = False) -> None:
+        """Publish the records gathered since the last flush as one message.
+
+        The ``last`` one of a run goes out even when empty: every recorder
+        alive at the end (a restarted one too) then sees where this host's
+        telemetry ends.
+        """
+        if self._tel_buf or last:
+            self._tel.put(dumps({"run": run, "node": self.name, "inst": self.instance, "seq": self._tel_seq,
+                                 "recs": self._tel_buf, "last": last}))
             self._tel_seq += len(self._tel_buf)
             self._tel_buf = []
+
+    def _final(self, run: int) -> None:
+        """End of the run: the last telemetry, then the final report to the coordinator."""
+        self._flush_telemetry(run, last=True)
+        self._report.put(dumps({"op": "final", "node": self.name, "run": run, "instance": self.instance,
+                                "telemetry": self._tel_seq, "dropped_payloads": self.dropped_payloads,
+                                "state": state_digest(self.node.state)}))
 
     def _publish(self, step, T: float, r_next: int, run: int, counts: dict) -> None:
         if step.telemetry:
@@ -300,10 +324,7 @@ class NodeHost:
                 grant = (ctl["t"], ctl["r"], ctl["expected"], ctl.get("start", False),
                          float("-inf") if until is None else until)
             elif op == "stop":
-                self._flush_telemetry(run)
-                self._report.put(dumps({"op": "final", "node": self.name, "run": run,
-                                        "telemetry": self._tel_seq, "dropped_payloads": self.dropped_payloads,
-                                        "state": state_digest(self.node.state)}))
+                self._final(run)
                 return
 
     def _round(self, run: int, T: float, r: int, box: list, start: bool, until: float) -> bytes:
@@ -340,9 +361,20 @@ class NodeHost:
             kind, key, payload = self._get()
             if kind == "control":
                 ctl = loads(payload)
-                if ctl.get("run") == run and ctl.get("op") == "start" and ctl.get("only") in (None, self.name):
+                if ctl.get("run") != run or ctl.get("only") not in (None, self.name):
+                    continue
+                if ctl.get("op") == "start":
                     epoch = float(ctl["epoch"])
+                    if ctl.get("only") == self.name:  # a rejoin: tell the coordinator to stop repeating it
+                        self._report.put(dumps({"op": "started", "node": self.name, "run": run}))
                     break
+                if ctl.get("op") == "setup":  # a repeated rejoin setup: our ready was not seen
+                    self._report.put(dumps({"op": "ready", "node": self.name, "run": run}))
+                if ctl.get("op") == "stop":  # the run ended before this (restarted) host joined it
+                    self._report.put(dumps({"op": "final", "node": self.name, "run": run,
+                                            "instance": self.instance, "telemetry": 0,
+                                            "dropped_payloads": self.dropped_payloads, "rejoined": False}))
+                    return
         mono0 = time.monotonic() - (time.time() - epoch)
         now = lambda: (time.monotonic() - mono0) * speed
         counts: dict[str, int] = {}
@@ -375,10 +407,7 @@ class NodeHost:
                 continue
             ctl = loads(payload)
             if ctl.get("run") == run and ctl.get("op") == "stop":
-                self._flush_telemetry(run)
-                self._report.put(dumps({"op": "final", "node": self.name, "run": run,
-                                        "telemetry": self._tel_seq, "dropped_payloads": self.dropped_payloads,
-                                        "state": state_digest(self.node.state)}))
+                self._final(run)
                 return
 
 
@@ -556,27 +585,53 @@ class Coordinator:
 
         A host that says ``hello`` during the run (it was restarted) gets the
         run's setup and start epoch again, addressed to it alone, and rejoins
-        the running loop; restarts are counted in :attr:`restarts`.
+        the running loop; restarts are counted in :attr:`restarts`. Each step
+        of a rejoin is repeated every :data:`REJOIN_RETRY` s until the host
+        acknowledges it (``ready`` for the setup, ``started`` for the epoch):
+        its ``hello`` can reach the coordinator before its subscriptions reach
+        the router, and a message sent then would be lost.
         """
         epoch = time.time() + 0.2  # every host gets the epoch before it
         self._grant.put(dumps({"op": "start", "run": run, "epoch": epoch}))
         end = epoch + duration / speed
         self.restarts: dict[str, int] = {}
         setup = self._current[1] if getattr(self, "_current", (None,))[0] == run else None
+        rejoining: dict[str, tuple[str, float]] = {}  # node -> (step not yet acknowledged, next repeat)
+        self._rejoining = rejoining
+
+        def send(node: str, step: str) -> None:
+            if step == "setup":
+                self._setup.put(dumps({"op": "setup", "run": run, "only": node, **setup}))
+            else:
+                self._grant.put(dumps({"op": "start", "run": run, "epoch": epoch, "only": node}))
+            rejoining[node] = (step, time.time() + REJOIN_RETRY)
+
         # the coordinator waits in wall time here by design: this is the run
         while True:
-            left = end - time.time()
+            now = time.time()
+            left = end - now
             if left <= 0:
                 break
+            for node, (step, t_next) in list(rejoining.items()):
+                if t_next <= now:
+                    send(node, step)
+            wait = min([left] + [t - now for _, t in rejoining.values()])
             try:
-                rep = loads(self._q.get(timeout=left))
+                rep = loads(self._q.get(timeout=max(wait, 0.0)))
             except queue.Empty:
-                break
-            node = rep.get("node")
-            if rep.get("op") == "hello" and setup is not None and (node in self.nodes or node in self.observers):
+                continue
+            node, op = rep.get("node"), rep.get("op")
+            if op == "hello" and setup is not None and (node in self.nodes or node in self.observers):
                 self.restarts[node] = self.restarts.get(node, 0) + 1
-                self._setup.put(dumps({"op": "setup", "run": run, "only": node, **setup}))
-                self._grant.put(dumps({"op": "start", "run": run, "epoch": epoch, "only": node}))
+                send(node, "setup")
+            elif node in rejoining and rep.get("run") == run:
+                if op == "ready" and rejoining[node][0] == "setup":
+                    if node in self.nodes:
+                        send(node, "start")
+                    else:  # an observer (the recorder) needs no epoch
+                        del rejoining[node]
+                elif op == "started":
+                    del rejoining[node]
         return self.stop(run)
 
     def stop(self, run: int) -> int:
@@ -587,6 +642,10 @@ class Coordinator:
         """
         self._grant.put(dumps({"op": "stop", "run": run}))
         finals: dict[str, dict] = {}
+        for node, (step, _) in getattr(self, "_rejoining", {}).items():
+            if step == "setup" and node in self.nodes:  # restarted, never got the run: holds nothing of it
+                finals[node] = {"node": node, "run": run, "telemetry": 0, "rejoined": False}
+        self._rejoining = {}
         while set(self.nodes) - set(finals):
             rep = self._next()
             op, node = rep.get("op"), rep.get("node")
@@ -604,12 +663,18 @@ class Coordinator:
     def flush(self, run: int, expected: int) -> None:
         """Tell the recorder how many telemetry records the run produced.
 
-        After a recorder restart the count cannot be met by the new
-        instance: the flush is then ``partial`` and the recorder closes its
-        file with what it has.
+        With the count goes ``ends``: for every host instance that finished
+        the run, the sequence number its telemetry ended at. The recorder
+        closes the run's files once it has seen each instance's last record
+        (a host publishes in order, so all before it have come too). That
+        holds across restarts: a killed host's first life sent no final and
+        is not waited for (what it sent before dying is recorded as it
+        came), and a restarted recorder waits for the same ends although it
+        missed the start of the run.
         """
-        partial = bool(getattr(self, "restarts", {}).get("recorder"))
-        self._setup.put(dumps({"op": "flush", "run": run, "expected": expected, "partial": partial}))
+        ends = {f["instance"]: f["telemetry"] for f in getattr(self, "finals", {}).values()
+                if f.get("run") == run and f.get("instance") and f.get("telemetry")}
+        self._setup.put(dumps({"op": "flush", "run": run, "expected": expected, "ends": ends}))
 
     def wait_recorded(self, run: int) -> dict:
         """Block until the recorder closed the run's files; returns its report."""
