@@ -28,6 +28,7 @@ Scenarios come from :data:`SCENARIOS` by name.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import signal
@@ -420,6 +421,9 @@ class Kill9Result:
     recordings: list
     restarts: dict
     returncodes: dict
+    #: sha256 of every file under the recordings folder right after the kill,
+    #: before the restart (to show that nothing on disk was touched since)
+    on_disk_at_kill: dict = field(default_factory=dict)
 
 
 def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
@@ -488,6 +492,7 @@ def run_kill9(scenario: Scenario, service: str, kill_after: float, workdir, spee
         coord = Coordinator(session, keys, node_kinds(), LINKS, observers=("recorder",))
         killed = threading.Event()
         t_kill: list[float] = []
+        at_kill: dict[str, str] = {}
         try:
             procs = {n: _spawn(n, config, logs[n]) for n in CHILD_SERVICES}
             coord.wait_hosts(timeout=120)
@@ -499,6 +504,7 @@ def run_kill9(scenario: Scenario, service: str, kill_after: float, workdir, spee
                         procs[service].send_signal(signal.SIGKILL)
                         procs[service].wait()
                         t_kill.append(time.time())
+                        at_kill.update(_digests(out))
                         procs[service] = _spawn(service, config, logs[service])
                 threading.Thread(target=killer, daemon=True).start()
                 try:
@@ -527,7 +533,12 @@ def run_kill9(scenario: Scenario, service: str, kill_after: float, workdir, spee
         records += [(env["node"], r) for r in env.get("recs", ())]
     return Kill9Result(service, t_kill[0] if t_kill else float("nan"), records,
                        sorted(str(p) for p in out.glob("*.mcap")), dict(getattr(coord, "restarts", {})),
-                       {n: p.returncode for n, p in procs.items()})
+                       {n: p.returncode for n, p in procs.items()}, at_kill)
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    """``path -> sha256`` of every file in ``folder``."""
+    return {str(f): hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(Path(folder).glob("*")) if f.is_file()}
 
 
 def _main(argv=None) -> int:

@@ -90,6 +90,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "CHUNK_SIZE",
+    "CHUNK_SPAN",
     "CHANNEL_FIELDS",
     "FALLBACK_SCHEMA",
     "METADATA_NAME",
@@ -100,6 +102,11 @@ __all__ = [
     "topic_for",
     "encode_record",
 ]
+
+#: Default bytes of messages per chunk.
+CHUNK_SIZE = 16 * 1024
+#: Default simulated seconds per chunk at most (what a crash can lose).
+CHUNK_SPAN = 5.0
 
 #: Name of the MCAP metadata record that holds the run configuration.
 METADATA_NAME = "jitterloop.run"
@@ -427,8 +434,8 @@ class RecordingWriter:
     1
     """
 
-    def __init__(self, mcap_path, rrd_path=None, metadata: dict | None = None, *, chunk_size: int = 16 * 1024,
-                 chunk_span: float = 5.0, durable: bool = True):
+    def __init__(self, mcap_path, rrd_path=None, metadata: dict | None = None, *, chunk_size: int = CHUNK_SIZE,
+                 chunk_span: float = CHUNK_SPAN, durable: bool = True):
         from mcap.writer import CompressionType, Writer
 
         if chunk_size <= 0 or not chunk_span > 0:

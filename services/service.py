@@ -92,15 +92,23 @@ class RecorderService:
         run = None
         count = 0
         flush = None
+        ends: dict[str, int] = {}  # host instance -> end of its telemetry seen so far
         early: list = []
+
+        def add(m: dict) -> None:
+            nonlocal count
+            for rec in m["recs"]:
+                writer.add(m["node"], rec)
+            count += len(m["recs"])
+            if m.get("inst") is not None:
+                ends[m["inst"]] = max(ends.get(m["inst"], 0), int(m.get("seq", 0)) + len(m["recs"]))
+
         while True:
             kind, payload = self._q.get()
             msg = loads(payload)
             if kind == "tel":
                 if run is not None and msg.get("run") == run and writer is not None:
-                    for rec in msg["recs"]:
-                        writer.add(msg["node"], rec)
-                    count += len(msg["recs"])
+                    add(msg)
                 elif run is None or msg.get("run", -1) > run:
                     early.append(msg)  # telemetry that overtook its run's setup
             else:
@@ -112,31 +120,24 @@ class RecorderService:
                         writer.close()
                     return
                 if op == "setup":
+                    if writer is not None and msg["run"] == run and msg.get("only") == "recorder":
+                        # a repeated rejoin setup (our ready was not seen): same file, answer again
+                        self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
+                        continue
                     if writer is not None:
                         writer.close()
-                    run, count, flush = msg["run"], 0, None
+                    run, count, flush, ends = msg["run"], 0, None, {}
                     writer, paths = self._open(msg)
                     for m in [m for m in early if m.get("run") == run]:
-                        for rec in m["recs"]:
-                            writer.add(m["node"], rec)
-                        count += len(m["recs"])
+                        add(m)
                     early = [m for m in early if m.get("run", -1) > run]
                     self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
                 elif op == "flush" and msg.get("run") == run:
-                    flush = int(msg["expected"])
-                    if msg.get("partial"):  # restarted mid-run: keep what is queued, then close
-                        while True:
-                            try:
-                                k2, p2 = self._q.get_nowait()
-                            except queue.Empty:
-                                break
-                            m2 = loads(p2)
-                            if k2 == "tel" and m2.get("run") == run:
-                                for rec in m2["recs"]:
-                                    writer.add(m2["node"], rec)
-                                count += len(m2["recs"])
-                        flush = count
-            if flush is not None and count >= flush and writer is not None:
+                    flush = msg.get("ends")
+                    if flush is None:  # a count only: wait for that many records
+                        flush = {None: int(msg["expected"])}
+            if flush is not None and writer is not None and all(
+                    (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
                 writer.close()
                 writer = None
                 self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count, **paths}))

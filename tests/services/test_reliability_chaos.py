@@ -1,12 +1,15 @@
 """Item 6: `jitterloop chaos`; item 3 with real processes (kill -9 and restart)."""
 
+import hashlib
 import json
+from pathlib import Path
 
 import pytest
 
 from services.chaos import chaos_plan, kill9_report, run_chaos, run_kill9
 from services.cli import main
 from services.experiment import Scenario
+from services.recording import CHUNK_SPAN
 
 
 @pytest.mark.parametrize("name", ["forge", "replay", "garbage"])
@@ -36,17 +39,46 @@ def test_cli_writes_a_report(tmp_path, capsys):
     assert "valid:" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(strict=False, reason="intermittent: the restarted controller sometimes waits 60 s for data "
-                   "after rejoining (under investigation); passes in most runs")
 def test_kill9_controller_restores_from_checkpoint_and_the_recording_survives(tmp_path):
+    """A real SIGKILL of the controller process 11 s in (sample ~33: the loop is in
+    the transient after the reference step at 30) and a restart at once."""
     from analysis.recording import read_recording
 
-    # 40 samples of 0.33 s: the restarted process has ~10 s to start and rejoin, even on a loaded machine
-    sc = Scenario("second", "ref", 2, 0, n_samples=40)
-    res = run_kill9(sc, "controller", 3.0, tmp_path)
+    sc = Scenario("second", "ref", 2, 0, n_samples=60)
+    res = run_kill9(sc, "controller", 11.0, tmp_path)
     rep = kill9_report(sc, res)
     assert res.restarts == {"controller": 1} and all(c == 0 for c in res.returncodes.values())
-    assert rep["restored_from_checkpoint"] and 1 <= rep["samples_lost"] <= 10
-    assert rep["samples"] == 40 and rep["max_dev_y"] < 1.0
+    assert rep["restored_from_checkpoint"] and 1 <= rep["samples_lost"] <= 10, rep
+    assert rep["samples"] == 60
+    assert rep["recovery_samples"] is not None and rep["recovery_samples"] <= 10, rep
     rec = read_recording(res.recordings[0])
     assert not rec.truncated and len(rec.records) > 0
+
+
+def test_kill9_recorder_keeps_the_old_file_and_starts_a_new_one(tmp_path):
+    """A real SIGKILL of the recorder 8 s in: the file it was writing stays as the
+    kill left it and reads up to its last complete chunk with a warning; the
+    restarted recorder writes the rest of the run to a new file."""
+    from analysis.recording import read_recording
+
+    sc = Scenario("second", "ref", 2, 0, n_samples=60)
+    res = run_kill9(sc, "recorder", 8.0, tmp_path)
+    assert res.restarts == {"recorder": 1} and all(c == 0 for c in res.returncodes.values())
+    first, second = (tmp_path / "recordings" / f"run0000-second-ref-m2-s0{s}.mcap" for s in ("", ".1"))
+    assert sorted(res.recordings) == sorted([str(first), str(second)])
+    # nothing on disk at the moment of the kill changed afterwards
+    assert str(first) in res.on_disk_at_kill
+    for path, digest in res.on_disk_at_kill.items():
+        assert hashlib.sha256(Path(path).read_bytes()).hexdigest() == digest, path
+    old = read_recording(first)  # no exception: a clear warning instead
+    assert old.truncated and any("not closed" in w for w in old.warnings), old.warnings
+    k_old = {r["k"] for n, r in old.records if r.get("ch") == "control"}
+    new = read_recording(second)
+    assert not new.truncated and not new.warnings
+    k_new = {r["k"] for n, r in new.records if r.get("ch") == "control"}
+    assert k_old and k_new and max(k_old) < min(k_new)
+    assert max(k_new) == 59  # the restarted recorder waited for the end of the run
+    # missing: one stretch, the chunk open at the kill (at most CHUNK_SPAN s) and the restart
+    missing = sorted(set(range(60)) - k_old - k_new)
+    assert missing == list(range(max(k_old) + 1, min(k_new)))
+    assert len(missing) <= CHUNK_SPAN / sc.period + 10, missing
