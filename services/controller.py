@@ -16,7 +16,7 @@ counter against the last accepted one (``duplicate``, ``stale``: see
 
 Missing samples (the counter jumped ahead: frames were lost) are counted in
 ``missing``; the histories are filled (``u`` with the value the actuator
-held, ``y`` with the last known value) and the RLS update is skipped for the
+held, ``y`` with the estimate's prediction) and the RLS update is skipped for the
 next ``n`` samples, whose regressors would contain the filled values
 (``rls_held``). An update that would make the estimate non-finite is refused
 (``rls_rejected``): the estimate and the controller stay the last good ones.
@@ -36,12 +36,16 @@ import numpy as np
 from plant.arx import ArxStructure
 from plant.rls import RlsState, rls_init, rls_update
 
-from protocol.codec import BadFrameError, Codec, NonFiniteError, quantize
+from protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Codec, NonFiniteError, quantize
 from protocol.secoc import SecOC, accept_freshness
 
 from .messages import BusFrame
 from .node import Send, Step, drop_frame
 from .pole_placement import Controller, DesignSpec, SingularDesign, design
+
+#: Most lost samples whose outputs are predicted: a longer gap starts its
+#: prediction from the last known outputs this many samples before the end.
+MAX_PREDICTED_GAP = 1000
 
 __all__ = ["square_wave", "initial_guess", "ControllerConfig", "ControllerState", "ControllerNode"]
 
@@ -199,16 +203,30 @@ class ControllerNode:
         return step
 
     def _fill_gap(self, s: ControllerState, k: int) -> ControllerState:
-        """Histories across lost samples: the actuator held u, y is unknown."""
+        """Histories across lost samples: the actuator held u; y is predicted.
+
+        The missing outputs are the one-step predictions of the current
+        estimate ``theta`` driven by the held input (the controller's own
+        model of the plant, as an observer would run it open loop), so the
+        first commands after the gap act on a plausible past rather than on
+        a frozen one. A prediction that is not finite or leaves the wire's
+        range falls back to the last known output.
+        """
         missing = k - s.fv - 1 if s.fv is not None else 0
         if missing <= 0:
             return s
-        y_hist, u_hist, r_hist = s.y_hist, s.u_hist, s.r_hist
-        for j in range(min(missing, len(y_hist))):
-            y_hist = _push(y_hist, y_hist[0])
-            u_hist = _push(u_hist, u_hist[0])
-            r_hist = _push(r_hist, square_wave(k - min(missing, len(y_hist)) + j, self.config.half_period))
         st = self.config.structure
+        y_hist, u_hist, r_hist = s.y_hist, s.u_hist, s.r_hist
+        depth = len(y_hist)
+        theta = s.rls.theta
+        for j in range(k - min(missing, MAX_PREDICTED_GAP), k):
+            y_j = float(st.regressor(y_hist, u_hist) @ theta)
+            if not (math.isfinite(y_j) and SIGNAL_MIN <= y_j <= SIGNAL_MAX):
+                y_j = s.y_hist[0]
+            y_hist = _push(y_hist, y_j)
+            u_hist = _push(u_hist, u_hist[0])
+            if j >= k - depth:
+                r_hist = _push(r_hist, square_wave(j, self.config.half_period))
         return replace(s, y_hist=y_hist, u_hist=u_hist, r_hist=r_hist, missing=s.missing + missing,
                        hold=max(st.n, st.nb))
 

@@ -85,3 +85,43 @@ def test_in_process_crash_restart_recovers_within_10_samples():
     with_ckpt = run_chaos("kill-controller")
     assert with_ckpt.restored_from_checkpoint and with_ckpt.samples_lost == 3
     assert with_ckpt.recovery_samples is not None and with_ckpt.recovery_samples <= 10
+
+
+@pytest.mark.parametrize("plant", ["first", "second"])
+@pytest.mark.parametrize("down", [2, 4, 6])
+def test_crash_at_any_instant_recovers_within_10_samples(plant, down):
+    """The crash instant swept over the run (the reference steps at 30), not picked."""
+    from services.chaos import SCENARIOS, ChaosPlan
+
+    worst = []
+    for kill in range(12, 56, 3):
+        SCENARIOS["_sweep"] = ChaosPlan(kill_at=kill, down=down, n_samples=70)
+        try:
+            rep = run_chaos("_sweep", Scenario(plant, "ref", 2, 0))
+        finally:
+            del SCENARIOS["_sweep"]
+        assert rep.restored_from_checkpoint and rep.samples_lost == down
+        worst.append(rep.recovery_samples)
+    assert max(worst) <= 10, worst
+
+
+def test_lost_outputs_are_the_estimates_prediction():
+    """The gap filled by the controller equals the ARX model run open loop by
+    scipy's lfilter from the same past, with the held input."""
+    from scipy.signal import lfilter, lfiltic
+
+    c = _controller_after(25)
+    s = c.state
+    st = c.config.structure
+    missing = len(s.y_hist) - 1  # a gap the histories hold whole, with one value from before it
+    filled = c._fill_gap(s, s.fv + missing + 1)
+    A, B = st.split(s.rls.theta)  # A = [1, a1..an], B = [0, b1..b_nb] in q^-1
+    u_held = s.u_hist[0]
+    zi = lfiltic(B, A, y=list(s.y_hist), x=list(s.u_hist))
+    y_gap, _ = lfilter(B, A, np.full(missing, u_held), zi=zi)
+    # y_gap[j] is y(fv + 1 + j) driven by u(fv + j) ...: B's leading zero delays the input by one sample,
+    # so the first output uses u(fv) = u_hist[0], the held value, as the controller does
+    assert np.allclose(filled.y_hist[:missing], y_gap[::-1], rtol=0, atol=1e-12)
+    assert filled.y_hist[missing] == s.y_hist[0]
+    assert filled.u_hist == (u_held,) * (missing + 1)
+    assert filled.missing == s.missing + missing and filled.hold == max(st.n, st.nb)
