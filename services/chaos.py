@@ -61,12 +61,38 @@ from .zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 from .zenoh_runtime import Coordinator, LoopKeys
 
 __all__ = ["ChaosPlan", "SCENARIOS", "ChaosBus", "ChaosNode", "ChaosReport", "run_chaos", "chaos_plan",
-           "run_kill9", "Kill9Result", "ATTACKER", "RECOVERY_TOLERANCE"]
+           "run_kill9", "Kill9Result", "ATTACKER", "RECOVERY_TOLERANCE", "RECOVERY_HOLD",
+           "recovery_samples"]
 
 #: Sender name of every injected frame.
 ATTACKER = "attacker"
-#: "Back to the fault-free run": |y - y_ref| below this fraction of the reference amplitude.
+#: "Back to the fault-free run": |y - y_ref| below this fraction of the reference amplitude ...
 RECOVERY_TOLERANCE = 0.05
+#: ... for this many samples in a row.
+RECOVERY_HOLD = 3
+
+
+def recovery_samples(dev: dict, k0: int, amp: float) -> int | None:
+    """Samples from ``k0`` (the first one after the restart) until ``y`` is back:
+    within :data:`RECOVERY_TOLERANCE` ``* amp`` of the fault-free run for
+    :data:`RECOVERY_HOLD` samples in a row (``dev``: ``k -> |y - y_ref|``, a
+    missing ``k`` counts as away). ``None`` if it never comes back.
+
+    Later excursions are not part of the recovery; the reports give the
+    largest deviation after it separately (on a wall clock a late sample can
+    cause one anywhere in a run, fault or not).
+    """
+    ks = sorted(k for k in dev if k >= k0)
+    streak, prev = 0, None
+    for k in ks:
+        if dev[k] <= RECOVERY_TOLERANCE * amp:
+            streak = streak + 1 if prev is not None and k == prev + 1 and streak else 1
+        else:
+            streak = 0
+        prev = k
+        if streak >= RECOVERY_HOLD:
+            return k - RECOVERY_HOLD + 1 - k0
+    return None
 
 
 @dataclass(frozen=True)
@@ -313,8 +339,8 @@ class ChaosReport:
                  f"  max |y - y_fault_free|: {self.max_dev_y:.4g}"]
         if self.recovery_samples is not None or self.restored_from_checkpoint is not None:
             lines.append(f"  controller restart: restored from checkpoint = {self.restored_from_checkpoint}; "
-                         f"y within {100 * RECOVERY_TOLERANCE:.0f} % of the fault-free run after "
-                         f"{self.recovery_samples} samples")
+                         f"y back within {100 * RECOVERY_TOLERANCE:.0f} % of the fault-free run "
+                         f"({RECOVERY_HOLD} samples in a row) after {self.recovery_samples} samples")
         return "\n".join(lines)
 
 
@@ -379,8 +405,7 @@ def run_chaos(name: str, scenario: Scenario | None = None, workdir=None, key: by
     recovery = None
     if plan.kill_at is not None and ctl.restarted_at is not None:
         amp = max(1.0, float(np.max(np.abs(list(y_ref.values())))))
-        bad = [k for k, d in zip(ks, dev) if k >= ctl.restarted_at and not d <= RECOVERY_TOLERANCE * amp]
-        recovery = 0 if not bad else max(bad) - ctl.restarted_at + 1
+        recovery = recovery_samples({k: d for k, d in zip(ks, dev) if np.isfinite(d)}, ctl.restarted_at, amp)
     drops: dict[str, int] = {}
     for n, r in rt.telemetry:
         if r.get("ch") == "drop":
@@ -437,18 +462,19 @@ def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
     amp = max(1.0, max(abs(v) for v in y_ref.values()))
     # samples after the restart (the first applied command after the gap)
     gap = [k for k in ks if k not in applied]
-    k_back = None
+    k_back = k0 = None
     if gap:
         after = [k for k in ks if k > max(gap[:1] or [0]) and k in applied]
         k0 = after[0] if after else None
         if k0 is not None:
-            bad = [k for k in ks if k >= k0 and not dev.get(k, np.inf) <= RECOVERY_TOLERANCE * amp]
-            k_back = 0 if not bad else max(bad) - k0 + 1
+            k_back = recovery_samples(dev, k0, amp)
     return {
         "service": res.service, "samples": len(ks), "samples_lost": len(gap), "lost": gap,
         "max_dev_y": max(dev.values()) if dev else None,
         "max_dev_y_before_kill": max((dev[k] for k in dev if k < (gap[0] if gap else len(ks))), default=None),
         "recovery_samples": k_back, "restored_from_checkpoint": bool(restart and restart[0].get("restored")),
+        "max_dev_y_after_recovery": (max((dev[k] for k in dev if k >= k0 + k_back), default=None)
+                                     if k_back is not None else None),
         "restart_k": restart[0]["k"] if restart else None, "restarts": res.restarts,
         "recordings": res.recordings, "returncodes": res.returncodes,
     }

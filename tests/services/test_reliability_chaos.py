@@ -82,3 +82,32 @@ def test_kill9_recorder_keeps_the_old_file_and_starts_a_new_one(tmp_path):
     missing = sorted(set(range(60)) - k_old - k_new)
     assert missing == list(range(max(k_old) + 1, min(k_new)))
     assert len(missing) <= CHUNK_SPAN / sc.period + 10, missing
+
+
+@pytest.mark.parametrize("service", ["sensor", "bus", "actuator", "plant"])
+def test_kill9_any_other_service_and_the_loop_resumes(tmp_path, service):
+    """SIGKILL one more service 8 s in (sample ~24) and restart it: it rejoins the
+    running loop, commands are applied again to the end, the recording is whole."""
+    from analysis.recording import read_recording
+
+    sc = Scenario("second", "ref", 2, 0, n_samples=60)
+    res = run_kill9(sc, service, 8.0, tmp_path)
+    rep = kill9_report(sc, res)
+    assert res.restarts == {service: 1} and all(c == 0 for c in res.returncodes.values()), res.returncodes
+    assert 1 <= rep["samples_lost"] <= 10, rep
+    lost = rep["lost"]
+    assert lost == list(range(lost[0], lost[0] + len(lost)))  # one gap, then commands to the end
+    assert rep["samples"] == 60 and max(lost) < 59
+    rec = read_recording(res.recordings[0])
+    assert not rec.truncated and not rec.warnings
+
+
+def test_recovery_is_the_first_return_that_holds():
+    from services.chaos import RECOVERY_HOLD, recovery_samples
+
+    assert RECOVERY_HOLD == 3
+    dev = {10: 0.5, 11: 0.2, 12: 0.01, 13: 0.3, 14: 0.01, 15: 0.02, 16: 0.04, 17: 0.9, 18: 0.0}
+    assert recovery_samples(dev, 10, 1.0) == 4  # 14..16 is the first run of 3 within 0.05
+    assert recovery_samples(dev, 10, 20.0) == 0  # everything is within 5 % of 20
+    assert recovery_samples({10: 0.01, 11: 0.01, 13: 0.01}, 10, 1.0) is None  # 12 missing: no 3 in a row
+    assert recovery_samples({10: 0.5, 11: 0.5}, 10, 1.0) is None
