@@ -36,7 +36,8 @@ from pathlib import Path
 
 from protocol.secoc import SecOC, load_key
 
-from .checkpoint import CheckpointWriter, checkpoint_path, load_checkpoint, run_id
+from .checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint, plant_state_from_json,
+                         plant_state_to_json, run_id)
 from .distributed import make_factory
 
 __all__ = ["SecurityConfig", "acl_config", "router_cfg", "client_cfg", "read_credentials", "write_credentials",
@@ -63,7 +64,7 @@ class SecurityConfig:
     fail_safe : "hold" or float
         Actuator fail-safe.
     checkpoint_dir : str, optional
-        Where the controller writes its checkpoint (off: ``None``).
+        Where the controller (and the plant host) write their checkpoints (off: ``None``).
     """
 
     secoc: bool = False
@@ -166,6 +167,14 @@ def configure_node(node, setup: dict, security: SecurityConfig, secoc: SecOC | N
             node.state = restored
             node.restored = True
         node.checkpoint = CheckpointWriter(path, rid)
+    if kind == "plant" and security.checkpoint_dir:
+        path = checkpoint_path(security.checkpoint_dir, node.name)
+        rid = run_id(setup)
+        restored = load_checkpoint(path, rid, plant_state_from_json, PLANT_FORMAT)
+        if restored is not None and restored.x.shape == node.sim.state.x.shape:
+            node.sim.state = restored
+            node.restored = True
+        node.checkpoint = CheckpointWriter(path, rid, encode=plant_state_to_json, fmt=PLANT_FORMAT)
     return node
 
 

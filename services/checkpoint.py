@@ -1,4 +1,4 @@
-"""Controller checkpoints: the estimator state on disk, written as the loop runs.
+"""Checkpoints: the controller's estimator (and the simulated plant's state) on disk, written as the loop runs.
 
 After every sample the controller hands its :class:`~services.controller.ControllerState`
 to a :class:`CheckpointWriter`, which writes it as JSON to a temporary file in
@@ -32,15 +32,18 @@ from pathlib import Path
 import numpy as np
 
 from plant.rls import RlsState
+from plant.simulator import PlantState
 
 from .controller import ControllerState
 from .pole_placement import Controller
 
 __all__ = ["CheckpointWriter", "write_atomic", "load_checkpoint", "state_to_json", "state_from_json", "run_id",
-           "checkpoint_path", "FORMAT"]
+           "checkpoint_path", "FORMAT", "PLANT_FORMAT", "plant_state_to_json", "plant_state_from_json"]
 
-#: Layout tag written into every checkpoint.
+#: Layout tag written into every controller checkpoint.
 FORMAT = "jitterloop-controller-checkpoint-1"
+#: Layout tag of the plant host's checkpoint (the simulated physics).
+PLANT_FORMAT = "jitterloop-plant-checkpoint-1"
 
 
 def run_id(setup: dict) -> str:
@@ -115,8 +118,24 @@ def state_from_json(d: dict) -> ControllerState:
     return state
 
 
+def plant_state_to_json(state: PlantState) -> dict:
+    """A JSON-ready dict of the simulated plant's state (exact floats)."""
+    return {"t": float(state.t), "x": _arr(state.x), "u": float(state.u)}
+
+
+def plant_state_from_json(d: dict) -> PlantState:
+    """Inverse of :func:`plant_state_to_json`; raises ``ValueError`` on a malformed dict."""
+    try:
+        state = PlantState(float(d["t"]), np.array(d["x"], dtype=float).reshape(-1), float(d["u"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"malformed plant checkpoint: {exc!r}") from None
+    if not (np.isfinite(state.t) and np.isfinite(state.u) and np.all(np.isfinite(state.x))):
+        raise ValueError("plant checkpoint: non-finite state")
+    return state
+
+
 class CheckpointWriter:
-    """Saves the controller's state after every sample (atomic replace).
+    """Saves a node's state after every event (atomic replace).
 
     Parameters
     ----------
@@ -125,33 +144,38 @@ class CheckpointWriter:
         The run's :func:`run_id`.
     durable : bool
         fsync every checkpoint.
+    encode, fmt :
+        The state's JSON encoder and layout tag (default: the controller's).
     """
 
-    def __init__(self, path, run: str, durable: bool = False):
+    def __init__(self, path, run: str, durable: bool = False, encode=state_to_json, fmt: str = FORMAT):
         self.path = Path(path)
         self.run = run
         self.durable = durable
+        self.encode, self.fmt = encode, fmt
         self.writes = 0
 
-    def save(self, state: ControllerState) -> None:
-        doc = {"format": FORMAT, "run": self.run, "state": state_to_json(state)}
+    def save(self, state) -> None:
+        doc = {"format": self.fmt, "run": self.run, "state": self.encode(state)}
         write_atomic(self.path, json.dumps(doc), self.durable)
         self.writes += 1
 
 
-def load_checkpoint(path, run: str) -> ControllerState | None:
-    """The state saved for run ``run`` at ``path``, or ``None`` (warning why)."""
+def load_checkpoint(path, run: str, decode=state_from_json, fmt: str = FORMAT):
+    """The state saved for run ``run`` at ``path``, or ``None`` (warning why).
+
+    ``decode`` and ``fmt`` as :class:`CheckpointWriter`'s ``encode`` and ``fmt``.
+    """
     path = Path(path)
     if not path.exists():
         return None
     try:
         doc = json.loads(path.read_text())
-        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-            raise ValueError(f"not a {FORMAT} file")
+        if not isinstance(doc, dict) or doc.get("format") != fmt:
+            raise ValueError(f"not a {fmt} file")
         if doc.get("run") != run:
             return None  # another run's checkpoint: start fresh, silently (the usual case)
-        return state_from_json(doc["state"])
+        return decode(doc["state"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        warnings.warn(f"{path}: ignoring the controller checkpoint ({exc}); starting fresh", RuntimeWarning,
-                      stacklevel=2)
+        warnings.warn(f"{path}: ignoring the checkpoint ({exc}); starting fresh", RuntimeWarning, stacklevel=2)
         return None

@@ -125,3 +125,36 @@ def test_lost_outputs_are_the_estimates_prediction():
     assert filled.y_hist[missing] == s.y_hist[0]
     assert filled.u_hist == (u_held,) * (missing + 1)
     assert filled.missing == s.missing + missing and filled.hold == max(st.n, st.nb)
+
+
+def test_restarted_plant_host_continues_the_physics(tmp_path):
+    """A plant host killed after an input change and restarted from its checkpoint
+    measures what the continuous plant gives at that later instant, computed here
+    by the matrix exponential of the augmented system (scipy), not by the simulator."""
+    from scipy.linalg import expm
+
+    from services.access_control import SecurityConfig, configure_node
+    from services.messages import Applied, Read
+    from services.plant_host import PlantNode
+
+    sc = Scenario("second", "ref", 2, 0)
+    plant = sc.preset.plant
+    setup = {"run": 0, "scenario": "second-ref"}
+    sec = SecurityConfig(checkpoint_dir=str(tmp_path))
+    first = configure_node(PlantNode(plant), setup, sec)
+    assert not first.restored
+    first.on_message(0.10, "u", Applied(0, 0.8))
+    first.on_message(0.33, "read", Read(1))
+    first.on_message(0.40, "u", Applied(1, -0.3))  # the last event before the crash
+    again = configure_node(PlantNode(plant), setup, sec)
+    assert again.restored and again.on_start(2.0).telemetry[0]["ch"] == "restart"
+    y = again.on_message(2.0, "read", Read(6)).sends[0].msg.y
+    n = plant.order
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n] = plant.A, plant.B[:, 0]
+    x = np.zeros(n)
+    for t0, t1, u in [(0.10, 0.40, 0.8), (0.40, 2.0, -0.3)]:
+        x = (expm(M * (t1 - t0)) @ np.concatenate([x, [u]]))[:n]
+    assert y == pytest.approx(float(plant.C[0] @ x), rel=1e-9, abs=1e-12)
+    fresh = configure_node(PlantNode(plant), {"run": 1, "scenario": "second-ref"}, sec)
+    assert not fresh.restored  # another run's checkpoint is not restored
