@@ -13,8 +13,9 @@
   of the residual, lags 1..25) and independence from the input
   (cross-correlation, lags -25..25), against the 99 % band ``2.576 / sqrt(N)``.
 - :func:`heteroscedasticity`: Koenker's studentised Breusch-Pagan test of the
-  squared innovations against squared input increments, the fingerprint of
-  a *variable* delay (its random part scales with ``du``).
+  squared innovations (whitened by :func:`ma_whiten`) against squared input
+  increments, the fingerprint of a *variable* delay (its random part scales
+  with ``du``).
 - :func:`effective_samples`: ``N / (1 + 2 sum rho_k)``, the number of
   independent samples a coloured residual is worth.
 """
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
+from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 __all__ = [
@@ -36,6 +38,7 @@ __all__ = [
     "signal_correlations",
     "resid_test",
     "heteroscedasticity",
+    "ma_whiten",
     "effective_samples",
     "lattice_step",
     "RESID_LAGS",
@@ -199,23 +202,62 @@ def effective_samples(res, max_lag: int = 100) -> float:
     return float(np.clip(n / (1.0 + 2.0 * s), min(10.0, n), n))
 
 
-def heteroscedasticity(e, du, lags) -> float:
+def ma_whiten(e, order: int) -> np.ndarray:
+    """Whiten a moving-average process: ``e / C(q)`` with ``C`` fitted by prediction error.
+
+    Why: the innovations ``A(q) r`` of an output-error residual whose noise
+    is white measurement noise are an MA(``order``) process (``A`` of the
+    plant's order, roots at the plant's poles, so near the unit circle for a
+    slow plant). Its squares are correlated and its variance is ``sum a_i^2``
+    times the noise's, which drowns a small variance change; inverting the
+    fitted MA polynomial gives back (nearly) the white noise. ``C`` minimises
+    ``||e / C(q)||^2`` (Levenberg-Marquardt from ``C = 1``); a fit with a root
+    outside the unit circle is mirrored inside (same spectrum, stable inverse).
+    """
+    e = np.asarray(e, float)
+    if order <= 0 or e.size < 10 * (order + 1):
+        return e
+
+    def res(c):
+        return lfilter([1.0], np.concatenate([[1.0], c]), e)
+
+    c = least_squares(res, np.zeros(order), method="lm").x
+    roots = np.roots(np.concatenate([[1.0], c]))
+    if roots.size and np.max(np.abs(roots)) >= 1.0:
+        roots = np.where(np.abs(roots) >= 1.0, 1.0 / np.conj(roots), roots)
+        roots = np.where(np.abs(roots) >= 1.0, 0.999 * roots / np.abs(roots), roots)
+        c = np.real(np.poly(roots))[1:]
+    return res(c)
+
+
+def heteroscedasticity(e, du, lags, ma_order: int | None = None) -> float:
     """p-value of Koenker's Breusch-Pagan test: does ``e^2`` grow with ``du^2``?
 
     Parameters
     ----------
     e : ndarray
-        Innovations.
+        Innovations ``A(q) r`` of the output-error residual.
     du : ndarray
         Input increments ``u(k) - u(k-1)``.
     lags : sequence of int
-        Lags ``j`` of the regressors ``du(k - j)^2``.
+        Lags ``j`` of the regressors ``du(k - j)^2``: ``1 + d .. 1 + n + d``
+        for a plant of order ``n`` and ``d`` whole samples of delay.
+    ma_order : int, optional
+        MA order of ``e`` under the null (white measurement noise through
+        ``A``); default ``len(lags) - 1``, the plant order the lags imply.
+        ``0`` tests ``e`` as it is.
 
     Returns
     -------
     float
         One-sided p-value (small: the innovation variance rises with the
         increments, as a random actuation delay makes it).
+
+    Notes
+    -----
+    The test runs on ``e`` whitened by :func:`ma_whiten`: the test assumes
+    independent errors, and on the second-order plant the raw innovations
+    hid every delay variation (p = 1) that the whitened ones show.
     """
     e = np.asarray(e, float)
     du = np.asarray(du, float)
@@ -223,6 +265,7 @@ def heteroscedasticity(e, du, lags) -> float:
     m = max(lags)
     if n - m < 10:
         return 1.0
+    e = ma_whiten(e, len(lags) - 1 if ma_order is None else ma_order)
     z = np.column_stack([np.ones(n - m)] + [du[m - j: n - j] ** 2 for j in lags])
     s = e[m:] ** 2
     coef, *_ = np.linalg.lstsq(z, s, rcond=None)

@@ -15,8 +15,8 @@ least :data:`MIN_GAIN` of the validation residual energy: below that the
 noise explains the difference. Evidence can rule a candidate out:
 
 - ``variable_delay`` needs the squared innovations of its fitted mean-delay
-  model to grow with the squared input increments (Breusch-Pagan
-  ``p < HETERO_P``); ``dead_time`` below one period is ruled out when they do
+  model to grow with the squared input increments (Breusch-Pagan on
+  the MA-whitened innovations, ``p < HETERO_P``); ``dead_time`` below one period is ruled out when they do
   (the same mean model, but a constant delay leaves no such trace);
 - near ties: an eligible ``variable_delay`` with a positive score gets
   ``TIE ln(n_eff)`` added to it for the delay-variation evidence, so it wins
@@ -34,8 +34,14 @@ __all__ = ["MIN_GAIN", "HETERO_P", "TIE", "score", "rank"]
 
 #: Smallest share of the nominal validation residual energy a candidate must remove.
 MIN_GAIN = 0.05
-#: Significance of the heteroscedasticity that marks a variable delay.
-HETERO_P = 0.01
+#: Significance of the heteroscedasticity that marks a variable delay. Strict,
+#: because it overturns score leads (``TIE``) and rules out short dead times:
+#: with the whitened test (:func:`residual.heteroscedasticity`) the mean-delay
+#: misfit of a true actuator lag reached p = 0.002 on the generator's cases
+#: (``actuator_lag-first-open-s0``), the weakest detected variable delay
+#: p = 0.007 (``second-open-s1``); every other variable delay it names is
+#: below 1e-4.
+HETERO_P = 0.001
 #: A significant delay variation picks ``variable_delay`` over a candidate that
 #: scores at most ``TIE ln(n_eff)`` better (a short actuator lag fits like a
 #: short mean delay; only the variation tells them apart).

@@ -1,13 +1,24 @@
 """Blind naming on the generator's concealed-effect cases.
 
-One case per effect (the configuration is fixed here; the full grid over
-plants and loops, failures included, is the table of docs/diagnosis.md).
-The tool sees only the data and the nominal model; it must name the effect
-and estimate its main parameter within 20 %, and say ``none`` on clean data
-with white and with coloured noise.
+One case per effect (the configuration is fixed here), then, for the
+effects whose diagnosis changed most, all six plant x loop configurations
+of seed 0 against the shares and errors docs/diagnosis.md reports (so a
+regression fails). The tool sees only the data and the nominal model; it
+must name the effect and estimate its main parameter within 20 %, and say
+``none`` on clean data with white and with coloured noise.
+
+``packet_loss`` is the exception for the parameter: its rate is judged
+against the realised share of lost commands among those whose loss could be
+seen (recorded from the generator's draws), because with about 100 such
+commands in the estimation half of an open-loop case the drawn probability
+itself is not recoverable to 20 % (docs/diagnosis.md).
 """
 
+import numpy as np
 import pytest
+
+import plant.effects.packet_loss as packet_loss_module
+from plant.effects import hold_lost
 
 from analysis.diagnose import diagnose
 from analysis.diagnose.cases import generate_case
@@ -24,18 +35,41 @@ CASES = [
     ("actuator_lag", "motor", "open"),
     ("gain_mismatch", "motor", "open"),
     ("sensor_offset", "motor", "open"),
-    ("packet_loss", "second", "open"),
+    ("packet_loss", "second", "closed"),
 ]
 
 
+def _case_and_losses(effect, plant, loop, seed, monkeypatch):
+    """The case and, for packet loss, the realised loss share among observable commands of its first half."""
+    draws = []
+    original = packet_loss_module.PacketLoss.draw
+
+    def recording(self, n, rng):
+        flags = original(self, n, rng)
+        draws.extend(flags.tolist())
+        return flags
+
+    monkeypatch.setattr(packet_loss_module.PacketLoss, "draw", recording)
+    case = generate_case(effect, plant, loop, seed)
+    monkeypatch.undo()
+    if effect != "packet_loss":
+        return case, None
+    u = case.data.u
+    lost = np.array(draws[-u.size:], bool)  # the last run is the recorded one
+    applied = hold_lost(u, lost, 0.0)
+    observable = np.concatenate([[u[0] != 0.0], applied[:-1] != u[1:]])
+    half = u.size // 2
+    return case, float(lost[:half][observable[:half]].mean())
+
+
 @pytest.mark.parametrize("effect, plant, loop", CASES)
-def test_names_the_concealed_effect(effect, plant, loop):
-    case = generate_case(effect, plant, loop, seed=0)
+def test_names_the_concealed_effect(effect, plant, loop, monkeypatch):
+    case, realised = _case_and_losses(effect, plant, loop, 0, monkeypatch)
     assert 80.0 <= case.nominal_fit <= 98.5, case.nominal_fit  # concealed: the nominal model still fits well
     d = diagnose(case.data, case.model)
     assert d.mismatch and d.effect == effect, (d.effect, [c.effect for c in d.candidates[:3]])
     main = effect_class(effect).main
-    truth = case.parameters[main]
+    truth = realised if effect == "packet_loss" else case.parameters[main]
     assert abs(d.parameters[main] - truth) <= 0.2 * abs(truth), (d.parameters, case.parameters)
     if effect != "quantization":  # rounding is not predictable below the step: no fit gain (documented)
         assert d.fit_after > d.fit_before
@@ -59,3 +93,31 @@ def test_candidates_are_ranked_by_the_scores_they_report(effect, plant, loop):
     assert all(d.candidates[0].score >= c.score for c in eligible)
     scores = [c.score for c in eligible]
     assert scores == sorted(scores, reverse=True)
+
+
+#: effect -> (named at least, of the 6 seed-0 configurations; median relative error of the main
+#: parameter over the named ones at most), the seed-0 part of the table in docs/diagnosis.md.
+GRID = {
+    "variable_delay": (4, 0.20),  # the second-order plant's short delays: variation below the noise
+    "packet_loss": (4, 0.45),  # against the drawn rate: the realised share differs by that much
+    "none": (6, None),
+}
+
+
+@pytest.mark.parametrize("effect", list(GRID))
+def test_share_named_and_error_over_every_configuration(effect):
+    named, errors = 0, []
+    for plant in ("first", "second", "motor"):
+        for loop in ("open", "closed"):
+            case = generate_case(effect, plant, loop, seed=0)
+            d = diagnose(case.data, case.model)
+            if d.effect != effect:
+                continue
+            named += 1
+            if effect != "none":
+                main = effect_class(effect).main
+                errors.append(abs(d.parameters[main] - case.parameters[main]) / abs(case.parameters[main]))
+    least, max_error = GRID[effect]
+    assert named >= least, named
+    if max_error is not None:
+        assert np.median(errors) <= max_error, errors

@@ -59,3 +59,38 @@ def test_lattice_step():
     y = 0.2 * np.round(np.random.default_rng(4).normal(size=500) * 10) + 14.0
     assert np.isclose(lattice_step(y), 0.2)
     assert lattice_step(np.random.default_rng(5).normal(size=500)) is None
+
+
+def test_ma_whiten_recovers_white_noise_of_a_known_ma_filter():
+    """Innovations of white noise through A(q) = (1 - 0.9 q^-1)(1 - 0.8 q^-1): the inverse filter returns it."""
+    from scipy.signal import lfilter
+
+    from analysis.diagnose.residual import ma_whiten
+
+    rng = np.random.default_rng(6)
+    w = rng.normal(size=4000)
+    a = np.convolve([1.0, -0.9], [1.0, -0.8])
+    e = lfilter(a, [1.0], w)
+    back = ma_whiten(e, 2)
+    assert np.corrcoef(back[200:], w[200:])[0, 1] > 0.99  # the known inverse, up to the start-up
+    assert resid_test(back[200:], rng.normal(size=3800)).acf_outside <= 2
+
+
+def test_heteroscedasticity_holds_its_size_on_ma_innovations_and_sees_jitter_through_them():
+    """Innovations of white measurement noise (MA through A(q)) plus a du-scaled random part."""
+    from scipy.signal import lfilter
+
+    rng = np.random.default_rng(7)
+    n = 1200
+    a = np.convolve([1.0, -0.92], [1.0, -0.85])
+    du = np.where(rng.random(n) < 0.2, rng.normal(0.0, 1.4, n), 0.0)
+    false_alarms = 0
+    for trial in range(20):
+        noise = rng.normal(size=n)
+        false_alarms += heteroscedasticity(lfilter(a, [1.0], noise), du, [1, 2, 3]) < 0.01
+    assert false_alarms <= 1  # about 1 % size: 20 trials, at most one below 0.01
+    noise, z = rng.normal(size=n), rng.normal(size=n)
+    # the delay jitter du(k) (tau_k - tau_mean) enters the equation error through B(q), the noise through A(q)
+    e = lfilter(a, [1.0], noise) + lfilter([0.0, 0.6, 0.4], [1.0], 0.5 * du * z)
+    assert heteroscedasticity(e, du, [1, 2, 3]) < 1e-3
+    assert heteroscedasticity(e, du, [1, 2, 3], ma_order=0) > 0.01  # unwhitened, the MA noise hides it
