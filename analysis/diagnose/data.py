@@ -177,8 +177,8 @@ def load_mcap(path) -> Dataset:
         raise DataError(f"{path}: no such file")
     try:
         log = runlogs(path)
-    except RecordingError as exc:
-        raise DataError(str(exc)) from None
+    except (RecordingError, ValueError) as exc:  # not a recording, or one without controller samples
+        raise DataError(f"{path}: {exc}" if str(path) not in str(exc) else str(exc)) from None
     if log.k.size > 1 and not np.all(np.diff(log.k) == 1):
         raise DataError(f"{path}: samples are missing from the recording (sample numbers are not consecutive)")
     return dataset_from_arrays(log.k * log.h, log.u, log.y, log.r, source=str(path))

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .residual import ResidTest, Window
+from .residual import ResidTest
 
 __all__ = ["CandidateResult", "Evidence", "Diagnosis", "JSON_KEYS"]
 

@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, EffectError, check_finite
+from .base import Effect, EffectError
 
 __all__ = ["OutputSaturation"]
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from analysis.figures import PAPER_FIGURES, delay_figure, ise_boxplots, paper_figures, parameters_figure, signals_figure
+from analysis.figures import delay_figure, ise_boxplots, paper_figures, parameters_figure, signals_figure
 from plant.lti import preset
 from services.experiment import Scenario, run_inproc
 

@@ -63,7 +63,7 @@ def test_truncated_files_give_the_complete_chunks_with_a_warning(telemetry, mcap
     data = mcap_file.read_bytes()
     chunks = chunk_offsets(mcap_file)
     assert len(chunks) >= 6
-    (s1, e1), (s2, e2) = chunks[1], chunks[2]
+    (_, e1), (s2, e2) = chunks[1], chunks[2]
     cuts = {
         "inside the first chunk": chunks[0][0] + 20,
         "right after chunk 2": e2,  # its message indexes follow: cut before them

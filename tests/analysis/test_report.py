@@ -9,7 +9,7 @@ import pytest
 from matplotlib.image import imread
 
 from analysis.paper import DELAYS, PAPER_ISE, PAPER_PARAMS, PAPER_THEORY
-from analysis.report import check_runs, load_runs, write_report
+from analysis.report import check_runs, load_runs
 from services.cli import main
 from services.cli_report import rerun_row
 from services.reproduce import reproduce

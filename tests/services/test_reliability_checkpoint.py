@@ -1,8 +1,6 @@
 """Item 3: controller checkpoints (atomic, exact, per run) and crash-restart."""
 
-import json
 import os
-import warnings
 
 import numpy as np
 import pytest

@@ -1,10 +1,8 @@
 """Item 1: every node validates what arrives, drops and counts by reason, keeps running."""
 
 import math
-from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from protocol.codec import Codec
 from protocol.frame import CanFrame
