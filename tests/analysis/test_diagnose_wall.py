@@ -1,23 +1,25 @@
 """The project's own distributed loop: the delay the bus added, found by ``diagnose``.
 
-The paper's first-order loop (``rd100``) runs through Zenoh, every service in
+The paper's first-order loop (model 2) runs through Zenoh, every service in
 its own session (:func:`services.distributed.run_in_threads`), and the
 telemetry is written to an MCAP as the recorder does. The bus proxy holds
-every actuation frame to ``t_sample + tau_k`` (``tau_k`` uniform in
-``[ref, h)``). The diagnosis sees the controller's ``u, y, r`` only (at the
-nominal instants ``k h``), against the delay-free nominal plant
-``0.05/(s + 0.05)``; the truth (mean of ``t - t_sample`` of the ``applied``
-channel) is read here, never by the tool.
+every actuation frame to ``t_sample + tau_k``. The diagnosis sees the
+controller's ``u, y, r`` only (at the nominal instants ``k h``), against the
+delay-free nominal plant ``0.05/(s + 0.05)``; the truth (mean of
+``t - t_sample`` of the ``applied`` channel, the injected delay plus what the
+machine added) is read here, never by the tool.
 
-* virtual clock (bit-identical to the in-process run): ``variable_delay`` is
-  named with its mean within 20 %, and model 2's fractional dead-time at that
-  mean fits the held-out half better than the nominal model (checked here by
-  an independent simulation);
-* wall clock: the recording is real (jitter, OS latency on top of the
-  injected delay) and ``diagnose REC.mcap`` finds a mismatch that improves
-  the fit; *which* effect it names is not reliable yet on a loaded machine
-  (docs/diagnosis-distributed.md has the measured runs), so it is not
-  asserted.
+* wall clock, the paper's ``gam`` delays (mean 0.76 h), 400 samples at 20x
+  (57 s): the recording is real (sampling jitter, OS and Zenoh latency on top
+  of the injected delay, some commands later than a period), and
+  ``diagnose REC.mcap`` names ``variable_delay`` with its mean within 20 %;
+  model 2's fractional dead-time at that mean fits the held-out half better
+  than the nominal model (checked here by an independent simulation);
+* virtual clock (bit-identical to the in-process run), ``rd100``: the same.
+
+docs/diagnosis-distributed.md has every wall-clock run measured, the ones that
+fail included (``rd75``/``rd100`` on the wall clock: the commands the machine
+delays past a period make ``packet_loss`` the better story).
 """
 
 from __future__ import annotations
@@ -41,9 +43,9 @@ from services.recording import RecordingWriter
 from services.service import recording_metadata
 
 ROOT = Path(__file__).resolve().parents[2]
-#: simulated seconds per wall second: a 2.8 s period lasts 70 ms
-SPEED = 40.0
-SCENARIO = Scenario("first", "rd100", 2, 0, n_samples=150)
+#: simulated seconds per wall second: a 2.8 s period lasts 140 ms
+SPEED = 20.0
+SCENARIO = Scenario("first", "gam", 2, 0, n_samples=400)
 VIRTUAL = Scenario("first", "rd100", 1, 1, n_samples=400)
 NOMINAL_TOML = "[plant]\nnum = [0.05]\nden = [1.0, 0.05]\n"
 
@@ -80,7 +82,8 @@ def wall_run(tmp_path_factory):
     cols = np.column_stack([k * h, [r["u"] for r in control], [r["y"] for r in control], [r["r"] for r in control]])
     np.savetxt(csv, cols, delimiter=",", header="t,u,y,r", comments="", fmt="%.17g")
     return {"tmp": tmp, "mcap": mcap, "csv": csv, "h": h, "k": k, "wall_s": wall_s,
-            "jitter": t_sample - k * h, "delays": delays, "true_mean": float(np.mean(delays))}
+            "jitter": t_sample - k * h, "delays": delays, "true_mean": float(np.mean(delays)),
+            "u": np.array([r["u"] for r in control]), "y": np.array([r["y"] for r in control])}
 
 
 def test_wall_clock_run_is_real_and_complete(wall_run):
@@ -92,8 +95,8 @@ def test_wall_clock_run_is_real_and_complete(wall_run):
     assert np.all(jitter >= 0) and np.median(jitter) < 0.05 * h  # sampled late by the OS, not early
     assert np.any(jitter > 0)  # real timing, not a virtual clock
     assert np.all(delays >= 0) and delays.size >= 0.95 * SCENARIO.n_samples
-    # the bus's rd100 has mean h/2; the wall clock only adds to it
-    assert 0.45 * h < wall_run["true_mean"] < 0.75 * h
+    # the bus's gam has mean 0.76 h; the wall clock only adds to it
+    assert 0.74 * h < wall_run["true_mean"] < 0.95 * h
 
 
 @pytest.fixture(scope="module")
@@ -115,23 +118,7 @@ def test_zenoh_recording_variable_delay_found_with_its_mean(virtual_run):
     tmp = virtual_run["tmp"]
     proc = _diagnose_cli(virtual_run["mcap"], tmp, "virtual", plot=True)
     assert proc.returncode == 0, proc.stderr
-    out = json.loads((tmp / "virtual.json").read_text())
-    true_mean = virtual_run["true_mean"]
-    seen = (f"named {out['effect']} {out['parameters']}, fit {out['fit_before']:.1f} -> {out['fit_after']:.1f}; "
-            f"true mean delay {true_mean:.3f} s")
-    assert out["mismatch"] is True and out["effect"] == "variable_delay", seen
-    tau = out["parameters"]["tau_mean"]
-    assert abs(tau - true_mean) <= 0.2 * true_mean, seen
-    assert out["fit_after"] > out["fit_before"]
-    # the augmented model is model 2's fractional dead-time at the estimated mean (eq. 8-11):
-    # simulated here independently on the held-out half, it beats the nominal model there
-    u, y = virtual_run["u"], virtual_run["y"]
-    n_est = y.size // 2
-    fit_nominal = _held_out_fit(u, y, n_est, virtual_run["h"], 0.0)
-    fit_model2 = _held_out_fit(u, y, n_est, virtual_run["h"], tau)
-    assert fit_model2 > fit_nominal
-    assert fit_nominal == pytest.approx(out["fit_before"], abs=0.5)
-    assert fit_model2 == pytest.approx(out["fit_after"], abs=0.5)
+    _check_found(json.loads((tmp / "virtual.json").read_text()), virtual_run)
 
 
 def _held_out_fit(u, y, start, h, tau):
@@ -158,9 +145,40 @@ def _held_out_fit(u, y, start, h, tau):
     return fit_percent(y, forced + O @ x0)
 
 
-def test_wall_mcap_is_diagnosed_directly_and_the_mismatch_found(wall_run):
-    proc = _diagnose_cli(wall_run["mcap"], wall_run["tmp"], "mcap")
+def test_wall_mcap_variable_delay_found_with_its_mean(wall_run):
+    proc = _diagnose_cli(wall_run["mcap"], wall_run["tmp"], "mcap", plot=True)
     assert proc.returncode == 0, proc.stderr
     out = json.loads((wall_run["tmp"] / "mcap.json").read_text())
-    assert out["mismatch"] is True
+    _check_found(out, wall_run)
+
+
+def _check_found(out: dict, run: dict) -> None:
+    """``variable_delay`` named, its mean within 20 % of the truth, and model 2's
+    fractional dead-time at that mean better than nominal on the held-out half."""
+    true_mean = run["true_mean"]
+    seen = (f"named {out['effect']} {out['parameters']}, fit {out['fit_before']:.1f} -> {out['fit_after']:.1f}; "
+            f"true mean delay {true_mean:.3f} s; candidates "
+            f"{[(c['effect'], round(c['score'], 1)) for c in out['candidates'][:3]]}")
+    assert out["mismatch"] is True and out["effect"] == "variable_delay", seen
+    tau = out["parameters"]["tau_mean"]
+    assert abs(tau - true_mean) <= 0.2 * true_mean, seen
     assert out["fit_after"] > out["fit_before"]
+    # the augmented model is model 2's fractional dead-time at the estimated mean (eq. 8-11):
+    # simulated here independently on the held-out half, it beats the nominal model there
+    u, y = run["u"], run["y"]
+    n_est = y.size // 2
+    fit_nominal = _held_out_fit(u, y, n_est, run["h"], 0.0)
+    fit_model2 = _held_out_fit(u, y, n_est, run["h"], tau)
+    assert fit_model2 > fit_nominal
+    assert fit_nominal == pytest.approx(out["fit_before"], abs=0.5)
+    assert fit_model2 == pytest.approx(out["fit_after"], abs=0.5)
+
+
+def test_wall_csv_export_gives_the_same_diagnosis(wall_run):
+    """The same samples as a CSV (t = k h, u, y, r) and as the MCAP: one answer."""
+    tmp = wall_run["tmp"]
+    assert _diagnose_cli(wall_run["csv"], tmp, "csv").returncode == 0
+    assert _diagnose_cli(wall_run["mcap"], tmp, "mcap2").returncode == 0
+    a, b = (json.loads((tmp / f"{s}.json").read_text()) for s in ("csv", "mcap2"))
+    assert a["effect"] == b["effect"] and a["parameters"] == pytest.approx(b["parameters"], rel=1e-9)
+    assert a["fit_after"] == pytest.approx(b["fit_after"], abs=1e-9)
