@@ -456,7 +456,7 @@ def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
     ref = InProcessRuntime(Wiring(build_nodes(scenario), LINKS)).run()
     y_ref, y = _ys(ref.telemetry), _ys(res.telemetry)
     applied = {r["k"] for n, r in res.telemetry if r.get("ch") == "applied"}
-    restart = [r for n, r in res.telemetry if r.get("ch") == "restart"]
+    restart = [r for n, r in res.telemetry if r.get("ch") == "restart" and n == res.service]
     ks = sorted(y_ref)
     dev = {k: abs(y[k] - y_ref[k]) for k in ks if k in y}
     amp = max(1.0, max(abs(v) for v in y_ref.values()))
@@ -475,7 +475,7 @@ def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
         "recovery_samples": k_back, "restored_from_checkpoint": bool(restart and restart[0].get("restored")),
         "max_dev_y_after_recovery": (max((dev[k] for k in dev if k >= k0 + k_back), default=None)
                                      if k_back is not None else None),
-        "restart_k": restart[0]["k"] if restart else None, "restarts": res.restarts,
+        "restart_k": restart[0].get("k") if restart else None, "restarts": res.restarts,
         "recordings": res.recordings, "returncodes": res.returncodes,
     }
 

@@ -98,6 +98,8 @@ def test_kill9_any_other_service_and_the_loop_resumes(tmp_path, service):
     lost = rep["lost"]
     assert lost == list(range(lost[0], lost[0] + len(lost)))  # one gap, then commands to the end
     assert rep["samples"] == 60 and max(lost) < 59
+    if service == "plant":  # the physics went on from the checkpoint, it did not start again from rest
+        assert rep["restored_from_checkpoint"], rep
     rec = read_recording(res.recordings[0])
     assert not rec.truncated and not rec.warnings
 
