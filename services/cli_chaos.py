@@ -64,7 +64,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/chaos", help="folder for the report (default runs/chaos)")
     p.add_argument("--service", default="controller", help="kill9: which service to kill (default controller)")
-    p.add_argument("--kill-after", type=float, default=4.0, help="kill9: wall seconds after the start")
-    p.add_argument("--samples", type=int, default=40, help="kill9: samples in the run (default 40)")
+    p.add_argument("--kill-after", type=float, default=11.0,
+                   help="kill9: wall seconds after the start (default 11: sample 33 of the second-order plant, just after a reference step)")
+    p.add_argument("--samples", type=int, default=60, help="kill9: samples in the run (default 60)")
     p.add_argument("--speed", type=float, default=1.0, help="kill9: wall-clock speed (default 1)")
     p.set_defaults(func=_cmd_chaos)
