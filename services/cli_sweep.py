@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from analysis.runlog import RunLog, runlog_from_telemetry
@@ -47,13 +46,10 @@ def run_point(point: SweepPoint) -> RunLog:
     """
     n_samples, half_period = experiment_for(point.plant, point.h)
     scenario = Scenario(
-        point.plant, "uniform", point.model, point.seed, n_samples=n_samples, delay_bound=point.delay_bound, h=point.h
+        point.plant, "uniform", point.model, point.seed, n_samples=n_samples, delay_bound=point.delay_bound, h=point.h,
+        half_period=half_period,
     )
-    nodes = build_nodes(scenario)
-    for node in nodes:
-        if node.kind == "controller":
-            node.config = replace(node.config, half_period=half_period)
-    rt = InProcessRuntime(Wiring(nodes, LINKS)).run()
+    rt = InProcessRuntime(Wiring(build_nodes(scenario), LINKS)).run()
     return runlog_from_telemetry(rt.telemetry, h=scenario.period)
 
 

@@ -102,6 +102,8 @@ class ControllerConfig:
         Actuator range; ``u`` is clipped to it.
     half_period : int
         Samples per half period of the square-wave reference.
+    reference_amplitude : float
+        Its amplitude (``-1`` starts with the negative half).
     """
 
     structure: ArxStructure
@@ -111,6 +113,11 @@ class ControllerConfig:
     theta0: tuple[float, ...] | None = None
     u_limits: tuple[float, float] = (-1000.0, 1000.0)
     half_period: int = 30
+    reference_amplitude: float = 1.0
+
+    def reference(self, k: int) -> float:
+        """``r(k)``: the square wave of this configuration."""
+        return square_wave(k, self.half_period, self.reference_amplitude)
 
 
 @dataclass(frozen=True)
@@ -226,7 +233,7 @@ class ControllerNode:
             y_hist = _push(y_hist, y_j)
             u_hist = _push(u_hist, u_hist[0])
             if j >= k - depth:
-                r_hist = _push(r_hist, square_wave(j, self.config.half_period))
+                r_hist = _push(r_hist, self.config.reference(j))
         return replace(s, y_hist=y_hist, u_hist=u_hist, r_hist=r_hist, missing=s.missing + missing,
                        hold=max(st.n, st.nb))
 
@@ -250,7 +257,7 @@ class ControllerNode:
             new_ctrl, ok = self._design(rls.theta)
             ctrl = new_ctrl if ok else s.controller
         singular = s.singular + (not ok)
-        r = square_wave(k, cfg.half_period)
+        r = cfg.reference(k)
         r_now = (r,) + s.r_hist
         y_now = (y,) + s.y_hist
         u = ctrl.control(r_now, y_now, s.u_hist) if ctrl is not None else 0.0

@@ -13,7 +13,7 @@ delay the paper prescribes, with the frames' own bus time inside it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from analysis.runlog import RunLog, runlog_from_telemetry
 from plant.arx import arx_model
@@ -77,6 +77,9 @@ class Scenario:
         CAN bitrate.
     loop : str
         Which loop's frame ids (``"l1"`` or ``"l2"``) the nodes use.
+    half_period : int, optional
+        Overrides the reference's half period in samples (sweeps keep the
+        experiment in seconds when they change ``h``).
     """
 
     plant: str
@@ -90,6 +93,7 @@ class Scenario:
     h: float | None = None
     bitrate: int = BITRATE
     loop: str = "l1"
+    half_period: int | None = None
 
     @property
     def preset(self):
@@ -105,7 +109,8 @@ class Scenario:
 
     def controller_config(self) -> ControllerConfig:
         p = self.preset
-        return ControllerConfig(arx_model(p.plant.order, self.model), design_spec(self.plant, self.period))
+        cfg = ControllerConfig(arx_model(p.plant.order, self.model), design_spec(self.plant, self.period))
+        return cfg if self.half_period is None else replace(cfg, half_period=int(self.half_period))
 
 
 def bus_config(scenario: Scenario) -> BusConfig:

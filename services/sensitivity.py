@@ -60,7 +60,6 @@ from __future__ import annotations
 import json
 import math
 import os
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -77,7 +76,6 @@ from analysis.runlog import runlog_from_telemetry
 from plant.delays import GAM_SHAPE, DelayProfile
 from protocol.codec import ACTUATION_IDS, SAMPLE_IDS
 
-from . import controller as ctl
 from .bus import CanBusNode
 from .controller import ControllerNode
 from .experiment import LINKS, Scenario, bus_config, build_nodes, shared_codec
@@ -259,31 +257,6 @@ def variant_theta0(variant: Variant, structure) -> np.ndarray:
     return np.concatenate([A[1:], b])
 
 
-@contextmanager
-def _reference_sign(sign: float):
-    """Run with the controller's square wave multiplied by ``sign``.
-
-    The controller reads :func:`services.controller.square_wave` at every
-    sample; for ``sign = -1`` the module attribute is swapped for the run and
-    restored after it (one run at a time per process, as :func:`run_study`'s
-    workers do).
-    """
-    if sign == 1.0:
-        yield
-        return
-
-    original = ctl.square_wave
-
-    def flipped(k, half_period=30, amplitude=1.0):
-        return original(k, half_period, sign * amplitude)
-
-    ctl.square_wave = flipped
-    try:
-        yield
-    finally:
-        ctl.square_wave = original
-
-
 def run_variant(variant: Variant, scenario):
     """Run one scenario under a variant in process.
 
@@ -303,7 +276,7 @@ def run_variant(variant: Variant, scenario):
     lo, hi = cfg.u_limits if variant.u_limit is None else (-variant.u_limit, variant.u_limit)
     cfg = replace(
         cfg, lam=variant.lam, p0=variant.p0, theta0=tuple(variant_theta0(variant, cfg.structure)),
-        u_limits=(lo, hi), half_period=variant.half_period,
+        u_limits=(lo, hi), half_period=variant.half_period, reference_amplitude=variant.ref_sign,
     )
     nodes = []
     for node in build_nodes(scenario):
@@ -312,8 +285,7 @@ def run_variant(variant: Variant, scenario):
         elif node.kind == "controller":
             node = ControllerNode(cfg, scenario.loop, codec=codec)
         nodes.append(node)
-    with _reference_sign(variant.ref_sign):
-        rt = InProcessRuntime(Wiring(nodes, LINKS)).run()
+    rt = InProcessRuntime(Wiring(nodes, LINKS)).run()
     log = runlog_from_telemetry(rt.telemetry, h=scenario.period, order=scenario.preset.plant.order)
     return log, rt.telemetry
 

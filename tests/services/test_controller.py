@@ -82,3 +82,14 @@ def test_second_order_loop_identifies_the_plant():
     # Tables 4 and 5, T row: -1.699, 0.848, 0.076, 0.072
     for name, value in (("a1", -1.699), ("a2", 0.848), ("b1", 0.076), ("b2", 0.072)):
         assert p[name] == pytest.approx(value, abs=0.01), name
+
+
+def test_reference_is_the_configurations_square_wave():
+    from dataclasses import replace
+
+    from services.experiment import Scenario
+
+    cfg = replace(Scenario("first", "ref", 2).controller_config(), half_period=4, reference_amplitude=-2.0)
+    assert [cfg.reference(k) for k in (0, 3, 4, 7, 8)] == [-2.0, -2.0, 2.0, 2.0, -2.0]
+    assert Scenario("first", "ref", 2, half_period=7).controller_config().half_period == 7
+    assert Scenario("first", "ref", 2).controller_config().half_period == 30

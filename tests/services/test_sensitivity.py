@@ -86,7 +86,7 @@ def test_reference_variants():
     log_m, _ = run_variant(V("ref-start-minus"), sc)
     assert np.array_equal(log_m.r, -log_b.r)
     assert np.allclose(log_m.y, -log_b.y, atol=1e-5)  # the loop is odd-symmetric: the sign cannot matter
-    assert square_wave(0) == 1.0  # the controller's reference is restored after the run
+    assert square_wave(0) == 1.0  # the sign lives in the variant's configuration, not in the module
     log_20, _ = run_variant(V("ref-half-20"), sc)
     assert log_20.r[19] == 1.0 and log_20.r[20] == -1.0 and log_20.r[40] == 1.0
 
