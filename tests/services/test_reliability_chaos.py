@@ -86,12 +86,12 @@ def test_kill9_recorder_keeps_the_old_file_and_starts_a_new_one(tmp_path):
 
 @pytest.mark.parametrize("service", ["sensor", "bus", "actuator", "plant"])
 def test_kill9_any_other_service_and_the_loop_resumes(tmp_path, service):
-    """SIGKILL one more service 8 s in (sample ~24) and restart it: it rejoins the
-    running loop, commands are applied again to the end, the recording is whole."""
+    """SIGKILL one more service 4 s in at 2x (sample ~24) and restart it: it rejoins
+    the running loop, commands are applied again to the end, the recording is whole."""
     from analysis.recording import read_recording
 
     sc = Scenario("second", "ref", 2, 0, n_samples=60)
-    res = run_kill9(sc, service, 8.0, tmp_path)
+    res = run_kill9(sc, service, 4.0, tmp_path, speed=2.0)
     rep = kill9_report(sc, res)
     assert res.restarts == {service: 1} and all(c == 0 for c in res.returncodes.values()), res.returncodes
     assert 1 <= rep["samples_lost"] <= 10, rep
