@@ -54,7 +54,7 @@ from .residual import lattice_step
 from .simulation import Segment, predict
 
 __all__ = ["Fitted", "CANDIDATES", "fit_candidate", "predict_candidate", "decode_losses", "loss_posteriors",
-           "loss_rate_ml", "LossPosterior"]
+           "loss_rate_ml", "LossPosterior", "refit_loss_rate"]
 
 
 @dataclass(frozen=True)
@@ -393,15 +393,20 @@ def decode_losses(seg: Segment, p: float, sigma2: float) -> np.ndarray:
     return loss_posteriors(seg, p, sigma2).q > 0.5
 
 
-def _fit_packet_loss(seg: Segment, iterations: int = 8) -> Fitted:
+def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2_0: float | None = None) -> Fitted:
     """Loss rate by EM: posteriors at the current ``(p, sigma^2)``, then their maximum likelihood.
 
-    ``sigma^2`` starts from the first differences of the nominal residual
-    (insensitive to the slow part of any mismatch), ``p`` from 5 %.
+    ``sigma^2`` starts from ``sigma2_0``, by default from the first
+    differences of the nominal residual (insensitive to the slow part of any
+    mismatch), ``p`` from ``p0`` (5 %; :func:`refit_loss_rate` starts from the
+    estimation-half fit).
     """
-    r0 = seg.y - predict(seg)
-    sigma2 = float(np.var(np.diff(r0)) / 2.0) or 1e-12
-    p = 0.05
+    if sigma2_0 is None:
+        r0 = seg.y - predict(seg)
+        sigma2 = float(np.var(np.diff(r0)) / 2.0) or 1e-12
+    else:
+        sigma2 = float(sigma2_0)
+    p = float(p0)
     post = None
     for _ in range(iterations):
         post = loss_posteriors(seg, p, sigma2)
@@ -414,6 +419,21 @@ def _fit_packet_loss(seg: Segment, iterations: int = 8) -> Fitted:
     lost = post.q > 0.5
     return Fitted("packet_loss", {"loss_rate": p}, (PacketLoss(p),), 1,
                   {"sigma2": sigma2, "lost": int(lost.sum())})
+
+
+def refit_loss_rate(fitted: Fitted, seg: Segment) -> Fitted:
+    """The packet-loss candidate re-estimated by the same EM on ``seg`` (the whole record).
+
+    Why: selection needs data the fit did not see, so the candidate is
+    fitted on the estimation half and judged on the other; but once it is
+    chosen, the rate is a parameter like any other and is best estimated
+    from all the data. The estimation half of an open-loop record has only
+    110-180 commands whose loss would change the applied input, and the rate
+    scatters with their few losses; the whole record doubles them. EM starts
+    from the estimation-half ``(p, sigma^2)``.
+    """
+    return _fit_packet_loss(seg, p0=min(max(fitted.parameters["loss_rate"], 1e-3), 0.5),
+                            sigma2_0=fitted.extra.get("sigma2"))
 
 
 CANDIDATES = {

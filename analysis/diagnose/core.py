@@ -11,7 +11,10 @@ Steps (each in its own module):
    residual analysis only;
 3. the best eligible candidate, or ``none``, explained in words
    (:mod:`.explain`); ``fit_before`` and ``fit_after`` are both measured on
-   the held-out half.
+   the held-out half. A chosen ``packet_loss`` reports its rate re-estimated
+   on the whole record (select on held-out data, then refit the parameter on
+   all of it); ``fit_after`` stays the held-out fit of the estimation-half
+   model.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 from plant.discretize import delayed_arx_polynomials, discretize
 from plant.effects import DeadTime, VOCABULARY
 
-from .candidates import CANDIDATES, fit_candidate, predict_candidate
+from .candidates import CANDIDATES, fit_candidate, predict_candidate, refit_loss_rate
 from .data import Dataset, NominalModel
 from .explain import explain
 from .residual import (
@@ -129,24 +132,26 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         both = _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT))
         rb = both.y - predict(both, (DeadTime(tau),))
         a_d, d_d = _denominator(model, h, tau)
-        eb = innovations(rb, a_d)
         du = np.diff(both.u, prepend=both.u[0])
         order = len(a_d) - 1
+        # the test runs on the plain output-error residual of the mean-delay model: under white measurement
+        # noise it is white already, while its A(q)-filtered innovations are an MA process whose whitening
+        # (an estimated MA inverse) lost the weak variation of the second-order plant (p 0.007-0.35 there,
+        # against 7e-5-0.05 on the plain residual; docs/diagnosis.md)
         if float(rb @ rb) > 1e-20 * float(both.y @ both.y):  # an exact fit has no variance to test
-            hetero_p = heteroscedasticity(eb, du, list(range(1 + d_d, 2 + order + d_d)))
+            hetero_p = heteroscedasticity(rb, du, list(range(1 + d_d, 2 + order + d_d)), ma_order=0)
     for row in results:
         name, f = row[0], row[1]
-        if name in ('variable_delay', 'dead_time'):
-            row[5] = row[5]
         if name == "variable_delay" and hetero_p >= HETERO_P:
-            row[4], row[5] = False, f"no delay variation: innovations do not grow with du^2 (p = {hetero_p:.2g})"
+            row[4], row[5] = False, ("no delay variation: the output error's variance does not grow with du^2 "
+                                     f"(p = {hetero_p:.2g})")
         if name == "dead_time" and hetero_p < HETERO_P and f.parameters["delay"] < h:
-            row[4], row[5] = False, f"delay varies: innovations grow with du^2 (p = {hetero_p:.2g})"
+            row[4], row[5] = False, f"delay varies: the output error's variance grows with du^2 (p = {hetero_p:.2g})"
     bonus = TIE * np.log(n_eff)
     rows = []
     for r in results:
         s = r[3]
-        # the delay-variation evidence (innovations growing with du^2) is worth
+        # the delay-variation evidence (output error variance growing with du^2) is worth
         # TIE ln(n_eff): a short lag fits like a short delay, and this decides
         # near ties; it counts only for a candidate that already pays its way
         if r[0] == "variable_delay" and r[4] and not r[5] and np.isfinite(s) and s > 0:
@@ -165,9 +170,16 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         return Diagnosis(False, "none", {}, text, tuple(located), fit_before, fit_before, tuple(cands), ev,
                          tuple(full.base_effects()), data.t, data.u, data.y, y_nom, y_nom, n_est)
     f, yv = fitted[best.effect]
+    params = dict(best.parameters)
+    if best.effect == "packet_loss":
+        # selected on the held-out half; the reported rate is then re-estimated on the whole record
+        # (estimation + validation parts), twice the observable commands; fit_after stays the held-out
+        # fit of the estimation-half model
+        f = refit_loss_rate(f, _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT)))
+        params = dict(f.parameters)
     y_aug, _ = predict_candidate(f, full)
     ev = Evidence(resid_after=resid_test(data.y - y_aug, data.u), **evidence_kwargs)
-    text = explain(best.effect, best.parameters, fit_before, best.fit, ev, located, h)
-    return Diagnosis(True, best.effect, dict(best.parameters), text, tuple(located), fit_before, best.fit,
+    text = explain(best.effect, params, fit_before, best.fit, ev, located, h)
+    return Diagnosis(True, best.effect, params, text, tuple(located), fit_before, best.fit,
                      tuple(cands), ev, tuple(full.base_effects()) + tuple(f.effects), data.t, data.u, data.y,
                      y_nom, y_aug, n_est)

@@ -75,8 +75,11 @@ def explain(effect, params, fit_before, fit_after, evidence, located, h, best_re
             f"Evidence: {test}; {follows}{where}. Adding it raises the held-out fit from {fit_before:.1f} % "
             f"to {fit_after:.1f} %.")
     if effect == "variable_delay":
-        text += (f" The innovations' variance grows with du^2 (Breusch-Pagan p = {evidence.hetero_p:.2g}), which a "
+        text += (f" The output error's variance grows with du^2 (Breusch-Pagan p = {evidence.hetero_p:.2g}), which a "
                  "constant delay would not do; the augmented model is model 2's fractional dead-time at the mean delay.")
     if effect == "quantization":
         text += f" The measured values lie on a lattice of step {params['step']:.4g}."
+    if effect == "packet_loss":
+        text += (" The rate is re-estimated on the whole record after selection; the fit after is the held-out "
+                 "fit of the estimation-half model.")
     return text

@@ -236,7 +236,10 @@ def heteroscedasticity(e, du, lags, ma_order: int | None = None) -> float:
     Parameters
     ----------
     e : ndarray
-        Innovations ``A(q) r`` of the output-error residual.
+        The residual to test: :func:`analysis.diagnose.diagnose` passes the
+        plain output-error residual of the mean-delay model with
+        ``ma_order=0`` (white under white measurement noise); innovations
+        ``A(q) r`` need the default MA whitening.
     du : ndarray
         Input increments ``u(k) - u(k-1)``.
     lags : sequence of int
@@ -255,9 +258,11 @@ def heteroscedasticity(e, du, lags, ma_order: int | None = None) -> float:
 
     Notes
     -----
-    The test runs on ``e`` whitened by :func:`ma_whiten`: the test assumes
-    independent errors, and on the second-order plant the raw innovations
-    hid every delay variation (p = 1) that the whitened ones show.
+    With ``ma_order > 0`` the test runs on ``e`` whitened by
+    :func:`ma_whiten`: the test assumes independent errors, and on the
+    second-order plant the raw innovations hid every delay variation (p = 1)
+    that the whitened ones show. The plain output-error residual needs no
+    whitening and showed the variation best (docs/diagnosis.md).
     """
     e = np.asarray(e, float)
     du = np.asarray(du, float)

@@ -14,9 +14,9 @@ A candidate is a mismatch when its score is positive *and* it removes at
 least :data:`MIN_GAIN` of the validation residual energy: below that the
 noise explains the difference. Evidence can rule a candidate out:
 
-- ``variable_delay`` needs the squared innovations of its fitted mean-delay
-  model to grow with the squared input increments (Breusch-Pagan on
-  the MA-whitened innovations, ``p < HETERO_P``); ``dead_time`` below one period is ruled out when they do
+- ``variable_delay`` needs the squared output-error residual of its fitted
+  mean-delay model to grow with the squared input increments (Breusch-Pagan,
+  ``p < HETERO_P``); ``dead_time`` below one period is ruled out when they do
   (the same mean model, but a constant delay leaves no such trace);
 - near ties: an eligible ``variable_delay`` with a positive score gets
   ``TIE ln(n_eff)`` added to it for the delay-variation evidence, so it wins
@@ -36,11 +36,11 @@ __all__ = ["MIN_GAIN", "HETERO_P", "TIE", "score", "rank"]
 MIN_GAIN = 0.05
 #: Significance of the heteroscedasticity that marks a variable delay. Strict,
 #: because it overturns score leads (``TIE``) and rules out short dead times:
-#: with the whitened test (:func:`residual.heteroscedasticity`) the mean-delay
-#: misfit of a true actuator lag reached p = 0.002 on the generator's cases
-#: (``actuator_lag-first-open-s0``), the weakest detected variable delay
-#: p = 0.007 (``second-open-s1``); every other variable delay it names is
-#: below 1e-4.
+#: with the test on the plain output-error residual
+#: (:func:`residual.heteroscedasticity`, ``ma_order=0``) the mean-delay misfit
+#: of a true actuator lag reached p = 0.0014 on the generator's cases
+#: (``actuator_lag-first-open-s0``); the weakest detected variable delay is
+#: p = 7e-5 (``second-open-s1``), the missed ones 0.0017-0.05.
 HETERO_P = 0.001
 #: A significant delay variation picks ``variable_delay`` over a candidate that
 #: scores at most ``TIE ln(n_eff)`` better (a short actuator lag fits like a

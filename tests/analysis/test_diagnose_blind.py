@@ -7,11 +7,12 @@ regression fails). The tool sees only the data and the nominal model; it
 must name the effect and estimate its main parameter within 20 %, and say
 ``none`` on clean data with white and with coloured noise.
 
-``packet_loss`` is the exception for the parameter: its rate is judged
-against the realised share of lost commands among those whose loss could be
-seen (recorded from the generator's draws), because with about 100 such
-commands in the estimation half of an open-loop case the drawn probability
-itself is not recoverable to 20 % (docs/diagnosis.md).
+``packet_loss`` is the exception for the parameter: its rate (re-estimated on
+the whole record after selection) is judged against the realised share of
+lost commands among those of the whole record whose loss could be seen
+(recorded from the generator's draws), because with 200-400 such commands in
+an open-loop case the drawn probability itself is not recoverable to 20 %
+(docs/diagnosis.md).
 """
 
 import numpy as np
@@ -40,7 +41,7 @@ CASES = [
 
 
 def _case_and_losses(effect, plant, loop, seed, monkeypatch):
-    """The case and, for packet loss, the realised loss share among observable commands of its first half."""
+    """The case and, for packet loss, the realised loss share among the observable commands of the record."""
     draws = []
     original = packet_loss_module.PacketLoss.draw
 
@@ -58,8 +59,7 @@ def _case_and_losses(effect, plant, loop, seed, monkeypatch):
     lost = np.array(draws[-u.size:], bool)  # the last run is the recorded one
     applied = hold_lost(u, lost, 0.0)
     observable = np.concatenate([[u[0] != 0.0], applied[:-1] != u[1:]])
-    half = u.size // 2
-    return case, float(lost[:half][observable[:half]].mean())
+    return case, float(lost[observable].mean())
 
 
 @pytest.mark.parametrize("effect, plant, loop", CASES)
@@ -99,7 +99,7 @@ def test_candidates_are_ranked_by_the_scores_they_report(effect, plant, loop):
 #: parameter over the named ones at most), the seed-0 part of the table in docs/diagnosis.md.
 GRID = {
     "variable_delay": (4, 0.20),  # the second-order plant's short delays: variation below the noise
-    "packet_loss": (4, 0.45),  # against the drawn rate: the realised share differs by that much
+    "packet_loss": (4, 0.25),  # against the drawn rate (whole-record refit; measured 13.6 %, was 34 % on the half)
     "none": (6, None),
 }
 

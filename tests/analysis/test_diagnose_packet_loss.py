@@ -103,3 +103,31 @@ def test_no_losses_in_noise_alone():
     y = _lossy(u, np.zeros(1200, bool), 0.05, rng)
     f = fit_candidate("packet_loss", Segment(MOTOR, H, u, y))
     assert f.parameters["loss_rate"] < 0.01 and f.extra["lost"] <= 2
+
+
+def test_reported_rate_is_refitted_on_the_whole_record():
+    """Open loop, steps held 4 samples, 12 % losses known: the reported rate against the realised share of
+    observable losses over the whole record; the selection (candidate row, fit_after) stays the estimation
+    half's."""
+    from analysis.diagnose import diagnose
+    from analysis.diagnose.data import NominalModel, dataset_from_arrays
+
+    rng = np.random.default_rng(5)
+    n = 1600
+    u = np.repeat(rng.normal(0.0, 1.0, n // 4), 4)
+    lost = rng.random(n) < 0.12
+    lost[0] = False
+    y = _lossy(u, lost, 0.02, rng)
+    d = diagnose(dataset_from_arrays(H * np.arange(n), u, y, None), NominalModel(MOTOR))
+    assert d.effect == "packet_loss"
+    applied = hold_lost(u, lost, u[0])
+    observable = np.concatenate([[False], applied[:-1] != u[1:]])
+    whole = lost[observable].mean()
+    half = n // 2
+    est = fit_candidate("packet_loss", Segment(MOTOR, H, u[:half], y[:half]))
+    row = d.candidates[0]
+    assert row.effect == "packet_loss" and abs(row.parameters["loss_rate"] - est.parameters["loss_rate"]) < 1e-6
+    assert d.fit_after == row.fit  # the held-out fit of the estimation-half model
+    assert d.parameters["loss_rate"] != row.parameters["loss_rate"]
+    assert abs(d.parameters["loss_rate"] - whole) <= 0.1 * whole, (d.parameters, whole, est.parameters)
+    assert "re-estimated on the whole record" in d.explanation
