@@ -64,21 +64,27 @@ def test_mean_field_posterior_matches_exact_enumeration():
     assert np.array_equal(post.q > 0.5, exact > 0.5)
 
 
+def _fit_against_truth(u, p_true, rng):
+    """Lose commands at ``p_true``, fit: the fitted rate, the realised share of
+    observable losses (a loss is observable when it changes the applied input)."""
+    lost = rng.random(u.size) < p_true
+    lost[0] = False
+    y = _lossy(u, lost, 0.03, rng)
+    f = fit_candidate("packet_loss", Segment(MOTOR, H, u, y))
+    applied = hold_lost(u, lost, u[0])
+    observable = np.concatenate([[False], applied[:-1] != u[1:]])
+    return f.parameters["loss_rate"], lost[observable].mean(), observable
+
+
 def test_rate_matches_the_empirical_rate_of_observable_losses():
     """Every command differs (closed-loop like); noise of about a loss pulse's size."""
     rng = np.random.default_rng(2)
     n = 1500
     u = rng.normal(0.0, 0.5, n)
     for p_true, tol in ((0.05, 0.2), (0.1, 0.2), (0.3, 0.4)):
-        lost = rng.random(n) < p_true
-        lost[0] = False
-        y = _lossy(u, lost, 0.03, rng)
-        f = fit_candidate("packet_loss", Segment(MOTOR, H, u, y))
-        applied = hold_lost(u, lost, u[0])
-        observable = np.concatenate([[False], applied[:-1] != u[1:]])
-        empirical = lost[observable].mean()
+        rate, empirical, _ = _fit_against_truth(u, p_true, rng)
         # at 30 % the runs of losses make the mean-field under-estimate (documented): a wider band there
-        assert abs(f.parameters["loss_rate"] - empirical) <= tol * empirical, (p_true, f.parameters, empirical)
+        assert abs(rate - empirical) <= tol * empirical, (p_true, rate, empirical)
 
 
 def test_open_loop_holds_hide_losses_without_biasing_the_rate():
@@ -86,15 +92,9 @@ def test_open_loop_holds_hide_losses_without_biasing_the_rate():
     rng = np.random.default_rng(3)
     n = 3000
     u = np.repeat(rng.normal(0.0, 1.0, n // 5), 5)
-    lost = rng.random(n) < 0.1
-    lost[0] = False
-    y = _lossy(u, lost, 0.03, rng)
-    f = fit_candidate("packet_loss", Segment(MOTOR, H, u, y))
-    applied = hold_lost(u, lost, u[0])
-    observable = np.concatenate([[False], applied[:-1] != u[1:]])
-    empirical = lost[observable].mean()
+    rate, empirical, observable = _fit_against_truth(u, 0.1, rng)
     assert observable.mean() < 0.3
-    assert abs(f.parameters["loss_rate"] - empirical) <= 0.2 * empirical, (f.parameters, empirical)
+    assert abs(rate - empirical) <= 0.2 * empirical, (rate, empirical)
 
 
 def test_no_losses_in_noise_alone():
