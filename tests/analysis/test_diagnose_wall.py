@@ -9,8 +9,8 @@ delay-free nominal plant ``0.05/(s + 0.05)``; the truth (mean of
 ``t - t_sample`` of the ``applied`` channel, the injected delay plus what the
 machine added) is read here, never by the tool.
 
-* wall clock, the paper's ``gam`` delays (mean 0.76 h), 400 samples at 20x
-  (57 s): the recording is real (sampling jitter, OS and Zenoh latency on top
+* wall clock, the paper's ``gam`` delays (mean 0.76 h), 400 samples at 10x
+  (113 s): the recording is real (sampling jitter, OS and Zenoh latency on top
   of the injected delay, some commands later than a period), and
   ``diagnose REC.mcap`` names ``variable_delay`` with its mean within 20 %;
   model 2's fractional dead-time at that mean fits the held-out half better
@@ -43,8 +43,8 @@ from services.recording import RecordingWriter
 from services.service import recording_metadata
 
 ROOT = Path(__file__).resolve().parents[2]
-#: simulated seconds per wall second: a 2.8 s period lasts 140 ms
-SPEED = 20.0
+#: simulated seconds per wall second: a 2.8 s period lasts 280 ms
+SPEED = 10.0
 SCENARIO = Scenario("first", "gam", 2, 0, n_samples=400)
 VIRTUAL = Scenario("first", "rd100", 1, 1, n_samples=400)
 NOMINAL_TOML = "[plant]\nnum = [0.05]\nden = [1.0, 0.05]\n"
