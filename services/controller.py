@@ -46,6 +46,10 @@ from .pole_placement import Controller, DesignSpec, SingularDesign, design
 #: Most lost samples whose outputs are predicted: a longer gap starts its
 #: prediction from the last known outputs this many samples before the end.
 MAX_PREDICTED_GAP = 1000
+#: A predicted output beyond this many times the largest recent |y| (at least
+#: 1) is not believed (an early or unstable estimate run open loop): the last
+#: known output is used instead.
+PREDICTION_BOUND = 10.0
 
 __all__ = ["square_wave", "initial_guess", "ControllerConfig", "ControllerState", "ControllerNode"]
 
@@ -216,8 +220,11 @@ class ControllerNode:
         estimate ``theta`` driven by the held input (the controller's own
         model of the plant, as an observer would run it open loop), so the
         first commands after the gap act on a plausible past rather than on
-        a frozen one. A prediction that is not finite or leaves the wire's
-        range falls back to the last known output.
+        a frozen one. A prediction that is not finite, leaves the wire's
+        range or exceeds :data:`PREDICTION_BOUND` times the recent outputs
+        falls back to the last known output. (With a numeric watchdog
+        fail-safe the actuator applied the safe value, not the held one;
+        the histories assume the hold.)
         """
         missing = k - s.fv - 1 if s.fv is not None else 0
         if missing <= 0:
@@ -226,9 +233,10 @@ class ControllerNode:
         y_hist, u_hist, r_hist = s.y_hist, s.u_hist, s.r_hist
         depth = len(y_hist)
         theta = s.rls.theta
+        bound = PREDICTION_BOUND * max(1.0, max(abs(v) for v in s.y_hist))
         for j in range(k - min(missing, MAX_PREDICTED_GAP), k):
             y_j = float(st.regressor(y_hist, u_hist) @ theta)
-            if not (math.isfinite(y_j) and SIGNAL_MIN <= y_j <= SIGNAL_MAX):
+            if not (math.isfinite(y_j) and abs(y_j) <= bound and SIGNAL_MIN <= y_j <= SIGNAL_MAX):
                 y_j = s.y_hist[0]
             y_hist = _push(y_hist, y_j)
             u_hist = _push(u_hist, u_hist[0])

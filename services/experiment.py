@@ -109,6 +109,9 @@ class Scenario:
 
     def controller_config(self) -> ControllerConfig:
         p = self.preset
+        hp = self.half_period
+        if hp is not None and not (isinstance(hp, int) and not isinstance(hp, bool) and hp >= 1):
+            raise ValueError(f"scenario: half_period must be a whole number of samples >= 1, got {hp!r}")
         cfg = ControllerConfig(arx_model(p.plant.order, self.model), design_spec(self.plant, self.period))
         return cfg if self.half_period is None else replace(cfg, half_period=int(self.half_period))
 

@@ -10,6 +10,8 @@ starts again from its seed).
 
 from __future__ import annotations
 
+import warnings
+
 from plant.lti import LtiPlant
 from plant.simulator import PlantSimulator
 
@@ -41,6 +43,11 @@ class PlantNode:
         return self.sim.state
 
     def on_start(self, now: float) -> Step:
+        if self.restored and self.sim.state.t > now:  # not this run's past: never run time backwards
+            warnings.warn(f"plant: the checkpoint is at t = {self.sim.state.t:g} s, after the start at {now:g} s "
+                          "(another campaign's?): starting from rest", RuntimeWarning, stacklevel=2)
+            self.sim = PlantSimulator(self.sim.plant, noise_std=self.sim.noise_std, seed=self.sim.seed)
+            self.restored = False
         if self.restored:  # a restarted host: the physics went on meanwhile with the input held
             return Step(telemetry=({"ch": "restart", "t": now, "node": self.name, "restored": True,
                                     "t_checkpoint": self.sim.state.t, "x": self.sim.state.x.tolist()},))

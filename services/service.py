@@ -11,7 +11,9 @@ wall-clock run) and tells every service to exit at the end.
 from __future__ import annotations
 
 import queue
+import sys
 import time
+import uuid
 from pathlib import Path
 
 import zenoh
@@ -41,6 +43,7 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
         "seed": scenario.seed, "h": scenario.period, "order": scenario.preset.plant.order,
         "bitrate": scenario.bitrate, "loop": scenario.loop, "n_samples": scenario.n_samples,
         "clock": clock, "speed": speed,
+        "half_period": scenario.controller_config().half_period,
     }
 
 
@@ -93,6 +96,7 @@ class RecorderService:
         count = 0
         flush = None
         ends: dict[str, int] = {}  # host instance -> end of its telemetry seen so far
+        got: dict[str, int] = {}  # host instance -> records received
         early: list = []
 
         def add(m: dict) -> None:
@@ -102,6 +106,7 @@ class RecorderService:
             count += len(m["recs"])
             if m.get("inst") is not None:
                 ends[m["inst"]] = max(ends.get(m["inst"], 0), int(m.get("seq", 0)) + len(m["recs"]))
+                got[m["inst"]] = got.get(m["inst"], 0) + len(m["recs"])
 
         while True:
             kind, payload = self._q.get()
@@ -120,13 +125,13 @@ class RecorderService:
                         writer.close()
                     return
                 if op == "setup":
-                    if writer is not None and msg["run"] == run and msg.get("only") == "recorder":
+                    if msg["run"] == run and msg.get("only") == "recorder":
                         # a repeated rejoin setup (our ready was not seen): same file, answer again
                         self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
                         continue
                     if writer is not None:
                         writer.close()
-                    run, count, flush, ends = msg["run"], 0, None, {}
+                    run, count, flush, ends, got = msg["run"], 0, None, {}, {}
                     writer, paths = self._open(msg)
                     for m in [m for m in early if m.get("run") == run]:
                         add(m)
@@ -140,7 +145,14 @@ class RecorderService:
                     (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
                 writer.close()
                 writer = None
-                self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count, **paths}))
+                # records the hosts sent in this run that this file does not hold: lost in transit, or sent
+                # before this recorder started (a restart: they are in the earlier file)
+                missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
+                if missing:
+                    print(f"recorder: run {run}: {missing} telemetry record(s) of this run are not in "
+                          f"{paths.get('mcap')}", file=sys.stderr, flush=True)
+                self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
+                                        "missing": missing, **paths}))
                 flush = None
 
 
@@ -152,9 +164,13 @@ def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, spee
     """
     done = []
     indices = list(range(len(scenarios))) if indices is None else list(indices)
+    # names this campaign in every setup, so a checkpoint (keyed by the setup's digest) of an earlier campaign
+    # with the same scenarios is never restored by a fresh node; a restarted host gets the same setup again
+    campaign = uuid.uuid4().hex
     for run, scenario in enumerate(scenarios):
         setup = scenario_setup(scenario, clock, speed)
         setup["recording"] = recording_name(indices[run], scenario)
+        setup["campaign"] = campaign
         coord.setup(run, setup)
         if clock == "virtual":
             n = coord.run_virtual(run)

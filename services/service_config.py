@@ -29,7 +29,7 @@ Every error names the field and the file, before any service starts::
     fail_safe = "hold"               # "hold" the last value, or a safe value (a number)
 
     [controller]                     # optional
-    checkpoint_dir = "runs/ckpt"     # the controller's checkpoint (restored after a restart)
+    checkpoint_dir = "runs/ckpt"     # the controller's and the plant host's checkpoints (restored after a restart)
 
 Environment variables override the file where a container needs it:
 ``JITTERLOOP_PREFIX``, ``JITTERLOOP_CONNECT`` (comma-separated),
@@ -126,6 +126,9 @@ def _scenario(path, i: int, d) -> Scenario:
         raise _err(path, f"{where}.noise_std", f"expected a finite number >= 0, got {d['noise_std']!r}")
     if "bitrate" in d and not (isinstance(d["bitrate"], int) and not isinstance(d["bitrate"], bool)):
         raise _err(path, f"{where}.bitrate", f"expected a bitrate in bit/s (an integer), got {d['bitrate']!r}")
+    if "half_period" in d and not (isinstance(d["half_period"], int) and not isinstance(d["half_period"], bool)
+                                   and d["half_period"] >= 1):
+        raise _err(path, f"{where}.half_period", f"expected a whole number of samples >= 1, got {d['half_period']!r}")
     if "h" in d and not (isinstance(d["h"], (int, float)) and d["h"] > 0):
         raise _err(path, f"{where}.h", f"expected a sampling period > 0, got {d['h']!r}")
     if d.get("delay") == "file":

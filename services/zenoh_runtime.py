@@ -621,6 +621,8 @@ class Coordinator:
             except queue.Empty:
                 continue
             node, op = rep.get("node"), rep.get("op")
+            if op == "error":
+                raise RuntimeError(f"coordinator: {node or '?'} failed: {rep.get('error')}")
             if op == "hello" and setup is not None and (node in self.nodes or node in self.observers):
                 self.restarts[node] = self.restarts.get(node, 0) + 1
                 send(node, "setup")

@@ -156,3 +156,34 @@ def test_restarted_plant_host_continues_the_physics(tmp_path):
     assert y == pytest.approx(float(plant.C[0] @ x), rel=1e-9, abs=1e-12)
     fresh = configure_node(PlantNode(plant), {"run": 1, "scenario": "second-ref"}, sec)
     assert not fresh.restored  # another run's checkpoint is not restored
+
+
+def test_a_plant_checkpoint_from_the_future_is_not_restored(tmp_path):
+    """A checkpoint whose time lies after the start (another campaign's, same setup) must
+    not run the simulator backwards: a warning, and the plant starts from rest."""
+    from services.access_control import SecurityConfig, configure_node
+    from services.messages import Applied, Read
+    from services.plant_host import PlantNode
+
+    plant = Scenario("second", "ref", 2, 0).preset.plant
+    setup, sec = {"run": 0, "scenario": "second-ref"}, SecurityConfig(checkpoint_dir=str(tmp_path))
+    old = configure_node(PlantNode(plant), setup, sec)
+    old.on_message(2.7, "u", Applied(8, 0.5))
+    new = configure_node(PlantNode(plant), setup, sec)
+    assert new.restored
+    with pytest.warns(RuntimeWarning, match="after the start"):
+        start = new.on_start(0.0)
+    assert not new.restored and start.telemetry[0]["ch"] == "plant_init"
+    assert new.on_message(0.0, "read", Read(0)).sends[0].msg.y == 0.0
+
+
+def test_gap_prediction_that_runs_away_is_not_believed():
+    from dataclasses import replace
+
+    c = _controller_after(25)
+    s = c.state
+    theta = np.zeros_like(s.rls.theta)
+    theta[0] = -1.2  # y(k) = 1.2 y(k-1): an unstable estimate, growing slowly enough to stay on the wire's range
+    wild = replace(s, rls=replace(s.rls, theta=theta))
+    filled = c._fill_gap(wild, s.fv + 40)
+    assert max(abs(v) for v in filled.y_hist) <= 10.0 * max(1.0, max(abs(v) for v in s.y_hist))

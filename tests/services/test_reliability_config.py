@@ -15,6 +15,8 @@ BASE = 'prefix = "jl"\n[run]\nscenarios = [ { plant = "first", delay = "ref", mo
     (', bitrate = 123', "run.scenarios[0].bitrate", ""),
     (', bitrate = "fast"', "run.scenarios[0].bitrate", "integer"),
     (', n_samples = 0', "run.scenarios[0].n_samples", ">= 1"),
+    (', half_period = 0', "run.scenarios[0].half_period", ">= 1"),
+    (', half_period = 2.5', "run.scenarios[0].half_period", "whole number"),
     (', loop = "l9"', "run.scenarios[0].loop", "unknown loop"),
     (', noise_std = -1.0', "run.scenarios[0].noise_std", ">= 0"),
     (', delay = "rd75", h = 0.001', "run.scenarios[0]", ""),
