@@ -447,7 +447,8 @@ class Kill9Result:
     restarts: dict
     returncodes: dict
     #: sha256 of every file under the recordings folder right after the kill,
-    #: before the restart (to show that nothing on disk was touched since)
+    #: before the restart (with the recorder killed: to show that nothing on
+    #: disk was touched since; otherwise the live recorder is still writing)
     on_disk_at_kill: dict = field(default_factory=dict)
 
 
