@@ -50,6 +50,10 @@ MAX_PREDICTED_GAP = 1000
 #: 1) is not believed (an early or unstable estimate run open loop): the last
 #: known output is used instead.
 PREDICTION_BOUND = 10.0
+#: An estimate predicts the lost outputs only once it has had this many RLS
+#: updates per parameter; a younger one (the start-up transient) holds the
+#: last known output instead.
+MIN_UPDATES_TO_PREDICT = 3
 
 __all__ = ["square_wave", "initial_guess", "ControllerConfig", "ControllerState", "ControllerNode"]
 
@@ -222,7 +226,9 @@ class ControllerNode:
         first commands after the gap act on a plausible past rather than on
         a frozen one. A prediction that is not finite, leaves the wire's
         range or exceeds :data:`PREDICTION_BOUND` times the recent outputs
-        falls back to the last known output. (With a numeric watchdog
+        falls back to the last known output, and so does every output while
+        the estimate is younger than :data:`MIN_UPDATES_TO_PREDICT` updates per
+        parameter. (With a numeric watchdog
         fail-safe the actuator applied the safe value, not the held one;
         the histories assume the hold.)
         """
@@ -234,8 +240,9 @@ class ControllerNode:
         depth = len(y_hist)
         theta = s.rls.theta
         bound = PREDICTION_BOUND * max(1.0, max(abs(v) for v in s.y_hist))
+        trusted = s.rls.updates >= MIN_UPDATES_TO_PREDICT * theta.size
         for j in range(k - min(missing, MAX_PREDICTED_GAP), k):
-            y_j = float(st.regressor(y_hist, u_hist) @ theta)
+            y_j = float(st.regressor(y_hist, u_hist) @ theta) if trusted else s.y_hist[0]
             if not (math.isfinite(y_j) and abs(y_j) <= bound and SIGNAL_MIN <= y_j <= SIGNAL_MAX):
                 y_j = s.y_hist[0]
             y_hist = _push(y_hist, y_j)

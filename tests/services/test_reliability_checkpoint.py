@@ -187,3 +187,13 @@ def test_gap_prediction_that_runs_away_is_not_believed():
     wild = replace(s, rls=replace(s.rls, theta=theta))
     filled = c._fill_gap(wild, s.fv + 40)
     assert max(abs(v) for v in filled.y_hist) <= 10.0 * max(1.0, max(abs(v) for v in s.y_hist))
+
+
+def test_a_young_estimate_does_not_predict_the_gap():
+    from services.controller import MIN_UPDATES_TO_PREDICT
+
+    c = _controller_after(3)
+    s = c.state
+    assert s.rls.updates < MIN_UPDATES_TO_PREDICT * s.rls.theta.size
+    filled = c._fill_gap(s, s.fv + 3)
+    assert filled.y_hist[:2] == (s.y_hist[0], s.y_hist[0])

@@ -60,9 +60,11 @@ def test_state_digest_sees_one_ulp():
 
 
 def test_wall_clock_run_follows_the_in_process_run():
-    """Wall clock at 10x: real OS and Zenoh timing, so only tolerances hold."""
+    """Wall clock at 2x: real OS and Zenoh timing, so only tolerances hold (at 5x a
+    100 ms stall of this VM is 1.5 periods of the second-order plant: once in CI
+    the model-1 start-up transient then reached |y| = 12.8)."""
     scenario = Scenario("second", "ref", 1, 0, n_samples=40)
-    campaign = run_in_threads([scenario], prefix="test/wall", clock="wall", speed=5.0)
+    campaign = run_in_threads([scenario], prefix="test/wall", clock="wall", speed=2.0)
     tel = campaign.telemetry[0]
     log = runlog_from_telemetry(tel, scenario.period, 2)
     assert log.k.tolist() == list(range(40))
