@@ -361,9 +361,15 @@ class NodeHost:
             kind, key, payload = self._get()
             if kind == "control":
                 ctl = loads(payload)
-                if ctl.get("run") != run or ctl.get("only") not in (None, self.name):
+                op, r_ctl = ctl.get("op"), ctl.get("run")
+                if op == "exit" or (op == "setup" and isinstance(r_ctl, int) and r_ctl > run
+                                    and ctl.get("only") in (None, self.name)):
+                    # this run went by without our start (its stop was lost): hand the message to serve()
+                    self._q.put((kind, key, payload))
+                    return
+                if r_ctl != run or ctl.get("only") not in (None, self.name):
                     continue
-                if ctl.get("op") == "start":
+                if op == "start":
                     epoch = float(ctl["epoch"])
                     if ctl.get("only") == self.name:  # a rejoin: tell the coordinator to stop repeating it
                         self._report.put(dumps({"op": "started", "node": self.name, "run": run}))

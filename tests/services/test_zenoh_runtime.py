@@ -77,3 +77,22 @@ def test_wall_clock_run_follows_the_in_process_run():
     # only what holds for any timing is asserted here
     assert np.all(np.isfinite(log.theta)) and np.max(np.abs(log.y)) < 10
     assert np.sign(log.y[-1]) == np.sign(log.r[-1])
+
+
+def test_a_host_waiting_for_its_epoch_leaves_on_exit_or_a_later_setup():
+    """A restarted host that got its setup but never its start (the stop was lost)
+    must not sit out the stall timeout: ``exit`` or the next run's setup ends the wait
+    and goes back to ``serve`` (tested on the host's queue, no session needed)."""
+    import queue
+
+    from services.wire import dumps
+    from services.zenoh_runtime import NodeHost
+
+    for msg in ({"op": "exit"}, {"op": "setup", "run": 8}):
+        host = NodeHost.__new__(NodeHost)
+        host.name, host._q = "sensor", queue.SimpleQueue()
+        host._q.put(("control", "k", dumps({"op": "setup", "run": 7, "only": "bus"})))  # another host's
+        host._q.put(("control", "k", dumps(msg)))
+        host._run_wall(7, {"speed": 1.0})  # returns instead of waiting
+        kind, _, payload = host._q.get_nowait()
+        assert kind == "control" and payload == dumps(msg)  # handed back for serve()
