@@ -165,15 +165,27 @@ def chaos_plan(name: str) -> ChaosPlan:
         raise ValueError(f"unknown chaos scenario {name!r}; valid: {', '.join(SCENARIOS)}, kill9") from None
 
 
-class ChaosBus:
+class _Wrapper:
+    """A node that stands in for ``inner``: its name, kind, ports, state and start."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name, self.kind = inner.name, inner.kind
+        self.inputs, self.outputs, self.feedthrough = inner.inputs, inner.outputs, inner.feedthrough
+
+    @property
+    def state(self):
+        return self.inner.state
+
+    def on_start(self, now):
+        return self.inner.on_start(now)
+
+
+class ChaosBus(_Wrapper):
     """The bus node with frame loss, forgery, replay and garbage injected (see :class:`ChaosPlan`)."""
 
-    kind = "bus"
-
     def __init__(self, inner, plan: ChaosPlan, loop: str, codec):
-        self.inner = inner
-        self.name = inner.name
-        self.inputs, self.outputs, self.feedthrough = inner.inputs, inner.outputs, inner.feedthrough
+        super().__init__(inner)
         self.plan = plan
         self.m1, self.m2 = SAMPLE_IDS[loop], ACTUATION_IDS[loop]
         self.codec, self.loop = codec, loop
@@ -182,13 +194,6 @@ class ChaosBus:
         self.injected: dict[str, int] = {}
         self.sets = {k: frozenset(getattr(plan, k)) for k in ("loss_m1", "loss_m2", "forge", "replay_near",
                                                                 "replay_far", "garbage")}
-
-    @property
-    def state(self):
-        return self.inner.state
-
-    def on_start(self, now):
-        return self.inner.on_start(now)
 
     def on_timer(self, now):
         return self.inner.on_timer(now)
@@ -245,7 +250,7 @@ class ChaosBus:
                     telemetry=tuple(t for st in steps for t in st.telemetry))
 
 
-class ChaosNode:
+class ChaosNode(_Wrapper):
     """Wraps a controller or an actuator: counts accepted attacker frames; crashes and restarts.
 
     Parameters
@@ -258,22 +263,13 @@ class ChaosNode:
     """
 
     def __init__(self, inner, restart=None, kill_at: int | None = None, down: int = 3):
-        self.inner = inner
-        self.name, self.kind = inner.name, inner.kind
-        self.inputs, self.outputs, self.feedthrough = inner.inputs, inner.outputs, inner.feedthrough
+        super().__init__(inner)
         self.restart, self.kill_at, self.down = restart, kill_at, down
         self.dead = False
         self.restarted_at: int | None = None
         self.accepted: list[int] = []  # k of attacker frames this node accepted
         self.rejected: dict[str, int] = {}
         self.lost_while_down = 0
-
-    @property
-    def state(self):
-        return self.inner.state
-
-    def on_start(self, now):
-        return self.inner.on_start(now)
 
     def on_timer(self, now):
         return Step() if self.dead else self.inner.on_timer(now)

@@ -19,6 +19,7 @@ from pathlib import Path
 import zenoh
 
 from .access_control import configured_factory
+from .controller import ControllerConfig
 from .distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
 from .experiment import LINKS, Scenario
 from .recording import RecordingWriter
@@ -43,7 +44,7 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
         "seed": scenario.seed, "h": scenario.period, "order": scenario.preset.plant.order,
         "bitrate": scenario.bitrate, "loop": scenario.loop, "n_samples": scenario.n_samples,
         "clock": clock, "speed": speed,
-        "half_period": scenario.controller_config().half_period,
+        "half_period": ControllerConfig.half_period if scenario.half_period is None else scenario.half_period,
     }
 
 
