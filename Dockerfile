@@ -14,7 +14,7 @@ ENV CI=1 \
 
 # Only what the package is built from (no recordings, no .git in the image).
 # README.m[d] is a pattern so that the build does not fail while the README is missing.
-COPY pyproject.toml README.m[d] /src/
+COPY pyproject.toml README.m[d] __init__.py __main__.py /src/
 COPY protocol/ /src/protocol/
 COPY plant/ /src/plant/
 COPY services/ /src/services/

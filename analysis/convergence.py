@@ -12,9 +12,9 @@ The band's half-width is ``atol + rtol |ref|`` (the convention of
 ``numpy.isclose``), so parameters near zero (model 2's ``b_{n+1}`` under a
 tiny delay) get an absolute band. The theory is the paper's: for model 1 the
 zero-delay discretisation (the "T" rows of Tables 3-5,
-:func:`analysis.theory.zero_delay_params`); for model 2 the parameters of
+:func:`jitterloop.analysis.theory.zero_delay_params`); for model 2 the parameters of
 ``E[Gamma0]``, ``E[Gamma1]`` under the delay distribution
-(:func:`analysis.theory.expected_model2_params`), which an unbiased RLS
+(:func:`jitterloop.analysis.theory.expected_model2_params`), which an unbiased RLS
 tends to under i.i.d. delays (Astrom and Wittenmark, *Adaptive Control*, 2nd
 ed., sec. 2.4 for the consistency of least squares). Model 1 under a
 variable delay is biased by construction, so its ``k_theory`` measures the
@@ -30,12 +30,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from plant.delays import DelayProfile
-from plant.lti import LtiPlant
+from jitterloop.plant.delays import DelayProfile
+from jitterloop.plant.lti import LtiPlant
 
-from .ise import in_window
-from .runlog import RunLog
-from .theory import expected_model2_params, zero_delay_params
+from jitterloop.analysis.ise import in_window
+from jitterloop.analysis.runlog import RunLog
+from jitterloop.analysis.theory import expected_model2_params, zero_delay_params
 
 __all__ = [
     "DEFAULT_RTOL",
@@ -149,8 +149,8 @@ def theory_params(plant: LtiPlant, h: float, model: int, profile: DelayProfile |
 
     Examples
     --------
-    >>> from plant.lti import preset
-    >>> from plant.delays import delay_profile
+    >>> from jitterloop.plant.lti import preset
+    >>> from jitterloop.plant.delays import delay_profile
     >>> p = preset("first")
     >>> th = theory_params(p.plant, p.h, 2, delay_profile("rd100", p.h, p.ref_delay))
     >>> sorted(th), round(th["b1"] + th["b2"], 4)   # E[Gamma0 + Gamma1] = Gamma(0)

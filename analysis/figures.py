@@ -19,7 +19,7 @@ figure    content (paper caption)                                     run
 ========  ==========================================================  ===========================
 
 The control-signal figures draw the exact continuous output between samples
-(:func:`analysis.performance.output_trajectory`), the samples the
+(:func:`jitterloop.analysis.performance.output_trajectory`), the samples the
 controller saw, and the input as applied at the plant (a staircase switching
 at the actuation instants ``kh + tau_k``).
 """
@@ -33,13 +33,13 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from plant.delays import delay_profile
-from plant.lti import LtiPlant, preset
+from jitterloop.plant.delays import delay_profile
+from jitterloop.plant.lti import LtiPlant, preset
 
-from .convergence import theory_params
-from .paper import DELAYS
-from .performance import trajectory
-from .runlog import RunLog
+from jitterloop.analysis.convergence import theory_params
+from jitterloop.analysis.paper import DELAYS
+from jitterloop.analysis.performance import trajectory
+from jitterloop.analysis.runlog import RunLog
 
 __all__ = [
     "PAPER_FIGURES",

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from plant.discretize import zoh_step
-from plant.lti import LtiPlant
+from jitterloop.plant.discretize import zoh_step
+from jitterloop.plant.lti import LtiPlant
 
 __all__ = ["sampled_ise", "continuous_ise", "in_window"]
 
@@ -110,7 +110,7 @@ def continuous_ise(
     --------
     Step into ``1/(s+1)`` from rest with ``r = 1``: ``int_0^T e^{-2t} dt``.
 
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> v = continuous_ise(plant_from_tf([1.0], [1.0, 1.0]), [0.0], [0.0], [1.0], [0.0], [1.0], (0.0, 2.0))
     >>> round(v, 10) == round((1 - np.exp(-4.0)) / 2, 10)
     True

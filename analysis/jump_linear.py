@@ -36,7 +36,7 @@ system ``(I - E[M (x) M]) vec(X) = sigma^2 vec(E[N N'])``, as Jitterbug does
 performance", IEEE CDC 2002, sec. 3). The loop is mean-square stable if and
 only if the spectral radius of ``E[M (x) M]`` is below one (Costa, Fragoso
 and Marques, Thm. 3.9). The expectations over ``tau`` use the profile's
-quadrature (:meth:`plant.delays.DelayProfile.expect`).
+quadrature (:meth:`jitterloop.plant.delays.DelayProfile.expect`).
 
 Costs
 -----
@@ -63,8 +63,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.linalg import expm
 
-from plant.discretize import discretize, zoh_step
-from plant.lti import LtiPlant
+from jitterloop.plant.discretize import discretize, zoh_step
+from jitterloop.plant.lti import LtiPlant
 
 __all__ = [
     "JumpLinearLoop",
@@ -90,7 +90,7 @@ def gammas(plant: LtiPlant, h: float, taus) -> tuple[np.ndarray, np.ndarray]:
     ``Gamma0 = V (phi(l, h - tau) . V^-1 B)`` and
     ``Gamma1 = V (e^{l (h - tau)} phi(l, tau) . V^-1 B)`` with
     ``phi(l, t) = (e^{l t} - 1) / l``. Falls back to
-    :func:`plant.discretize.discretize` per delay for a defective ``A``.
+    :func:`jitterloop.plant.discretize.discretize` per delay for a defective ``A``.
 
     Returns
     -------
@@ -98,7 +98,7 @@ def gammas(plant: LtiPlant, h: float, taus) -> tuple[np.ndarray, np.ndarray]:
 
     Examples
     --------
-    >>> from plant.lti import preset
+    >>> from jitterloop.plant.lti import preset
     >>> p = preset("first")
     >>> G0, G1 = gammas(p.plant, p.h, [0.0, 1.4])
     >>> np.round(G0[:, 0] + G1[:, 0], 6).tolist()   # the whole-period gain, any tau
@@ -212,12 +212,12 @@ def frozen_loop(plant: LtiPlant, h: float, R, S) -> JumpLinearLoop:
     plant : LtiPlant
     h : float
     R, S : array_like
-        The frozen controller (e.g. ``services.pole_placement.design`` of a
+        The frozen controller (e.g. ``jitterloop.services.pole_placement.design`` of a
         converged estimate); ``T`` does not enter the regulation problem.
 
     Examples
     --------
-    >>> from plant.lti import preset
+    >>> from jitterloop.plant.lti import preset
     >>> loop = frozen_loop(preset("first").plant, 2.8, [1.0, -1.0], [0.5, -0.2])
     >>> loop.dim, loop.K.tolist()     # z = [x, y_m(k-1), u(k-1)]
     (3, [-0.5, 0.2, 1.0])

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.lti import PlantPreset
+from jitterloop.plant.lti import PlantPreset
 
-from .ise import continuous_ise, in_window, sampled_ise
-from .runlog import RunLog
+from jitterloop.analysis.ise import continuous_ise, in_window, sampled_ise
+from jitterloop.analysis.runlog import RunLog
 
 __all__ = ["DIVERGENCE_BOUND", "RunMetrics", "run_metrics"]
 

@@ -1,6 +1,6 @@
 """Step-response and effort metrics of one run: IAE, ITAE, overshoot, settling, control effort.
 
-Two routes, clearly labelled, as for the ISE (:mod:`analysis.ise`):
+Two routes, clearly labelled, as for the ISE (:mod:`jitterloop.analysis.ise`):
 
 *sampled*
     From the samples ``e(kh) = r(kh) - y(kh)`` alone, rectangle rule like the
@@ -47,11 +47,11 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.optimize import brentq
 
-from plant.discretize import zoh_step
-from plant.lti import LtiPlant, PlantPreset
+from jitterloop.plant.discretize import zoh_step
+from jitterloop.plant.lti import LtiPlant, PlantPreset
 
-from .ise import in_window
-from .runlog import RunLog
+from jitterloop.analysis.ise import in_window
+from jitterloop.analysis.runlog import RunLog
 
 __all__ = [
     "StepMetrics",
@@ -225,7 +225,7 @@ def output_trajectory(plant: LtiPlant, x0, t_apply, u_apply, t_query, t0: float 
     --------
     Step into ``1/(s+1)`` applied at ``t = 1``:
 
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> y, u = output_trajectory(plant_from_tf([1.0], [1.0, 1.0]), [0.0], [1.0], [1.0], [0.5, 2.0])
     >>> np.round(y, 6).tolist(), u.tolist()
     ([0.0, 0.632121], [0.0, 1.0])
@@ -475,7 +475,7 @@ def performance(
 
     Examples
     --------
-    >>> from plant.lti import preset as get
+    >>> from jitterloop.plant.lti import preset as get
     >>> t = np.arange(10.0)
     >>> log = RunLog(1.0, np.arange(10), t, np.ones(10), 1 - 0.5 ** t, np.zeros(10), t, np.zeros(10),
     ...              np.zeros((10, 1)), ("a1",))

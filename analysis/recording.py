@@ -1,6 +1,6 @@
 """Read a jitterloop MCAP recording back: records, run configuration, and what was lost.
 
-The recorder (``services.recording.RecordingWriter``) writes one MCAP channel
+The recorder (``jitterloop.services.recording.RecordingWriter``) writes one MCAP channel
 per (node, channel), topic ``/<node>/<ch>``, JSON messages (the telemetry
 record unchanged), a JSON schema ``jitterloop.<ch>`` per channel name, and a
 metadata record ``jitterloop.run`` holding the run configuration. The
@@ -81,12 +81,12 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Metadata, Schema
 
-from plant.delays import delay_profile
-from plant.lti import PRESETS, preset
+from jitterloop.plant.delays import delay_profile
+from jitterloop.plant.lti import PRESETS, preset
 
-from .convergence import DEFAULT_ATOL, DEFAULT_RTOL, convergence, theory_params
-from .metrics import RunMetrics, run_metrics
-from .runlog import RunLog, runlog_from_telemetry
+from jitterloop.analysis.convergence import DEFAULT_ATOL, DEFAULT_RTOL, convergence, theory_params
+from jitterloop.analysis.metrics import RunMetrics, run_metrics
+from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
 
 __all__ = [
     "RecordingError",
@@ -401,7 +401,7 @@ def _read(path: str) -> Recording:
 
 
 def runlogs(recording: Recording, nodes=None) -> RunLog:
-    """The :class:`~analysis.runlog.RunLog` of a recording.
+    """The :class:`~jitterloop.analysis.runlog.RunLog` of a recording.
 
     Parameters
     ----------
@@ -440,12 +440,12 @@ class RecordingAnalysis:
     log : RunLog
     metrics : RunMetrics
         ``ise`` (the paper's sampled ISE) and ``ise_continuous`` as
-        :func:`analysis.metrics.run_metrics` computes them for preset
+        :func:`jitterloop.analysis.metrics.run_metrics` computes them for preset
         ``metadata["plant"]``.
     convergence : Convergence
         Per parameter: ``k_final``, the first sample from which the estimate
         stays within ``5 % |final| + 0.005`` of its final value
-        (:mod:`analysis.convergence`), and the same against theory where the
+        (:mod:`jitterloop.analysis.convergence`), and the same against theory where the
         metadata names ``model`` and ``delay`` (else ``theory`` is ``None``).
     has_theory : bool
     warnings : list of str

@@ -3,20 +3,20 @@
 Reads ``RUN_DIR/report.json`` (written by ``jitterloop reproduce``) and writes
 ``RUN_DIR/report.md`` with
 
-* Tables 1-5 side by side with the paper (:mod:`analysis.tables`, from the
+* Tables 1-5 side by side with the paper (:mod:`jitterloop.analysis.tables`, from the
   report's rows: the same numbers ``reproduce`` printed);
 * Monte Carlo box plots of the sampled and continuous ISE per scenario over
-  all seeds (:func:`analysis.figures.ise_boxplots`);
-* figures 3-12 of the paper for one seed (:func:`analysis.figures.paper_figures`);
+  all seeds (:func:`jitterloop.analysis.figures.ise_boxplots`);
+* figures 3-12 of the paper for one seed (:func:`jitterloop.analysis.figures.paper_figures`);
 * beyond the paper: IAE, ITAE, overshoot, settling and effort per scenario
-  (:mod:`analysis.performance`) and parameter convergence against theory
-  with its spread over seeds (:mod:`analysis.convergence`).
+  (:mod:`jitterloop.analysis.performance`) and parameter convergence against theory
+  with its spread over seeds (:mod:`jitterloop.analysis.convergence`).
 
 Where the per-sample data come from
 -----------------------------------
 Only :func:`load_runs` knows: it reads each row's MCAP recording (the
 ``recording`` key of report.json, a path relative to it) with
-:mod:`analysis.recording`, and :func:`write_report` checks every recording
+:mod:`jitterloop.analysis.recording`, and :func:`write_report` checks every recording
 against the row's ISE and says in the report whether they agree. Rows
 without a recording (a report.json from an older version) are re-run in
 process through a ``rerun`` callable the caller may supply.
@@ -33,16 +33,16 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.delays import delay_profile
-from plant.lti import preset
+from jitterloop.plant.delays import delay_profile
+from jitterloop.plant.lti import preset
 
-from .convergence import convergence, convergence_spread, theory_params
-from .figures import PAPER_FIGURES, ise_boxplots, paper_figures
-from .metrics import run_metrics
-from .paper import DELAYS
-from .performance import performance
-from .recording import read_recording, runlogs
-from .tables import format_tables, summarize
+from jitterloop.analysis.convergence import convergence, convergence_spread, theory_params
+from jitterloop.analysis.figures import PAPER_FIGURES, ise_boxplots, paper_figures
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.paper import DELAYS
+from jitterloop.analysis.performance import performance
+from jitterloop.analysis.recording import read_recording, runlogs
+from jitterloop.analysis.tables import format_tables, summarize
 
 __all__ = ["RunKey", "Report", "read_report_json", "run_key", "load_runs", "check_runs", "write_report"]
 

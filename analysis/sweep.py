@@ -4,7 +4,7 @@ Two one-dimensional sweeps over both plants and both models, many seeds each:
 
 *delay bound*
     ``tau ~ ref + U(0, b h)`` (the ``uniform`` profile of
-    :mod:`plant.delays`, kept below ``h``) for ``b`` in ``0, 0.1, .., 1`` at the
+    :mod:`jitterloop.plant.delays`, kept below ``h``) for ``b`` in ``0, 0.1, .., 1`` at the
     paper's sampling period; ``b = 0`` is the reference test, ``b = 0.75`` is
     ``rd75``.
 *sampling period*
@@ -36,7 +36,7 @@ different ``h``. Keeping the experiment in samples instead would make the
 steps come faster than the second-order loop settles at small ``h``.
 
 Runs execute in worker processes (``spawn``) through a *runner*, a picklable
-callable ``point -> RunLog`` supplied by the caller (``services.cli_sweep``
+callable ``point -> RunLog`` supplied by the caller (``jitterloop.services.cli_sweep``
 passes the in-process runtime), so this module needs nothing from
 ``services``.
 """
@@ -56,9 +56,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from plant.lti import preset
+from jitterloop.plant.lti import preset
 
-from .metrics import run_metrics
+from jitterloop.analysis.metrics import run_metrics
 
 __all__ = [
     "DEFAULT_BOUNDS",
@@ -83,7 +83,7 @@ __all__ = [
 ]
 
 #: The paper's run: 83 samples, the square wave switching every 30
-#: (``services.experiment.N_SAMPLES``, ``ControllerConfig.half_period``).
+#: (``jitterloop.services.experiment.N_SAMPLES``, ``ControllerConfig.half_period``).
 PAPER_SAMPLES = 83
 PAPER_HALF_PERIOD = 30
 

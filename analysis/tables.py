@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .paper import DELAYS, PAPER_ISE, PAPER_PARAMS, PAPER_THEORY
+from jitterloop.analysis.paper import DELAYS, PAPER_ISE, PAPER_PARAMS, PAPER_THEORY
 
 __all__ = ["summarize", "ise_table", "params_table", "format_tables"]
 
@@ -69,7 +69,7 @@ def params_table(summary: dict, theory: dict, plant: str, names_filter=None) -> 
     """Rows of Table 3 (first) or Tables 4-5 (second): paper / ours per parameter.
 
     Model-2 cells add ``(E x)``, the expected value under the delay profile
-    (:func:`analysis.theory.expected_model2_params`).
+    (:func:`jitterloop.analysis.theory.expected_model2_params`).
     """
     header = ["delay"]
     cols = []

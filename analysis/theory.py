@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.delays import DelayProfile
-from plant.discretize import DelayedDiscretization, delayed_arx_polynomials, discretize
-from plant.lti import LtiPlant
+from jitterloop.plant.delays import DelayProfile
+from jitterloop.plant.discretize import DelayedDiscretization, delayed_arx_polynomials, discretize
+from jitterloop.plant.lti import LtiPlant
 
 __all__ = ["zero_delay_params", "expected_model2_params"]
 
@@ -28,7 +28,7 @@ def zero_delay_params(plant: LtiPlant, h: float) -> dict[str, float]:
 
     Examples
     --------
-    >>> from plant.lti import preset
+    >>> from jitterloop.plant.lti import preset
     >>> p = preset("first")
     >>> {k: round(v, 3) for k, v in zero_delay_params(p.plant, p.h).items()}
     {'a1': -0.869, 'b1': 0.131}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import read_recording
+from jitterloop.analysis.recording import read_recording
 
 __all__ = ["wall_clock_timing"]
 

@@ -22,7 +22,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import expm
 
-from .lti import LtiPlant
+from jitterloop.plant.lti import LtiPlant
 
 __all__ = [
     "DelayedDiscretization",
@@ -83,7 +83,7 @@ def zoh_step(plant: LtiPlant, t: float) -> tuple[np.ndarray, np.ndarray]:
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> E, G = zoh_step(plant_from_tf([1.0], [1.0, 1.0]), 1.0)
     >>> round(float(E[0, 0]), 6), round(float(G[0, 0]), 6)
     (0.367879, 0.632121)
@@ -111,7 +111,7 @@ def propagate(plant: LtiPlant, x: np.ndarray, u: float, t: float) -> np.ndarray:
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> round(float(propagate(plant_from_tf([1.0], [1.0, 1.0]), np.zeros(1), 1.0, 1.0)[0]), 6)
     0.632121
     """
@@ -180,7 +180,7 @@ def discretize(plant: LtiPlant, h: float, tau: float = 0.0) -> DelayedDiscretiza
 
     Examples
     --------
-    >>> from plant.lti import preset
+    >>> from jitterloop.plant.lti import preset
     >>> p = preset("first")
     >>> d = discretize(p.plant, p.h)
     >>> round(float(d.Phi[0, 0]), 3), round(float(d.Gamma0[0, 0]), 3)

@@ -1,8 +1,8 @@
 """Continuous-time SISO plants: what the loop controls.
 
 A plant is held as a state-space realisation (A, B, C) of a strictly proper
-transfer function, so that the exact discretisation (:mod:`plant.discretize`)
-and the event-driven simulator (:mod:`plant.simulator`) share one matrix set.
+transfer function, so that the exact discretisation (:mod:`jitterloop.plant.discretize`)
+and the event-driven simulator (:mod:`jitterloop.plant.simulator`) share one matrix set.
 The paper's two plants, eq. (1) and (2), are presets with the sampling periods
 of section 4.
 

@@ -3,7 +3,7 @@
 The input is piecewise constant and may change at any instant (the
 actuation moments ``kh + tau_k``); between two events the state is
 propagated in closed form with the matrix exponential
-(:func:`plant.discretize.zoh_step`), so there is no integration grid and no
+(:func:`jitterloop.plant.discretize.zoh_step`), so there is no integration grid and no
 step-size error. Measurement noise, when asked for, comes from a seeded
 generator and never touches the state.
 
@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .discretize import propagate
-from .lti import LtiPlant
+from jitterloop.plant.discretize import propagate
+from jitterloop.plant.lti import LtiPlant
 
 __all__ = ["PlantState", "PlantSimulator"]
 
@@ -42,7 +42,7 @@ class PlantState:
 
 @dataclass
 class PlantSimulator:
-    """Event-driven simulator of an :class:`~plant.lti.LtiPlant`.
+    """Event-driven simulator of an :class:`~jitterloop.plant.lti.LtiPlant`.
 
     Parameters
     ----------
@@ -59,7 +59,7 @@ class PlantSimulator:
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> sim = PlantSimulator(plant_from_tf([1.0], [1.0, 1.0]))
     >>> sim.apply(0.0, 1.0)
     >>> round(sim.measure(1.0), 6)   # 1 - e^-1

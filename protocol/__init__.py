@@ -3,18 +3,18 @@
 Pure and I/O-free (apart from reading its own DBC file); importable without
 Zenoh. Modules, from the wire up:
 
-- :mod:`protocol.frame`: :class:`CanFrame`, the classic CAN data frame.
-- :mod:`protocol.crc`: CAN CRC-15.
-- :mod:`protocol.stuffing`: frame bit sequences and bit stuffing.
-- :mod:`protocol.bit_timing`: bit rates, frame and error-frame bus time.
-- :mod:`protocol.arbitration`: who wins the bus.
-- :mod:`protocol.codec`: the loop messages of ``jitterloop.dbc``.
-- :mod:`protocol.keys`: Zenoh key expressions.
+- :mod:`jitterloop.protocol.frame`: :class:`CanFrame`, the classic CAN data frame.
+- :mod:`jitterloop.protocol.crc`: CAN CRC-15.
+- :mod:`jitterloop.protocol.stuffing`: frame bit sequences and bit stuffing.
+- :mod:`jitterloop.protocol.bit_timing`: bit rates, frame and error-frame bus time.
+- :mod:`jitterloop.protocol.arbitration`: who wins the bus.
+- :mod:`jitterloop.protocol.codec`: the loop messages of ``jitterloop.dbc``.
+- :mod:`jitterloop.protocol.keys`: Zenoh key expressions.
 """
 
-from protocol.frame import MAX_DATA_LENGTH, MAX_EXTENDED_ID, MAX_STANDARD_ID, CanFrame, FrameError
-from protocol.crc import CRC15_BITS, CRC15_POLYNOMIAL, crc15, crc15_int
-from protocol.stuffing import (
+from jitterloop.protocol.frame import MAX_DATA_LENGTH, MAX_EXTENDED_ID, MAX_STANDARD_ID, CanFrame, FrameError
+from jitterloop.protocol.crc import CRC15_BITS, CRC15_POLYNOMIAL, crc15, crc15_int
+from jitterloop.protocol.stuffing import (
     STUFF_RUN,
     count_stuff_bits,
     frame_bits,
@@ -22,7 +22,7 @@ from protocol.stuffing import (
     stuffed_bits,
     unstuffed_length,
 )
-from protocol.bit_timing import (
+from jitterloop.protocol.bit_timing import (
     ACK_BITS,
     CRC_DELIMITER_BITS,
     EOF_BITS,
@@ -42,8 +42,8 @@ from protocol.bit_timing import (
     frame_duration,
     worst_case_bits,
 )
-from protocol.arbitration import arbitrate, arbitration_key
-from protocol.codec import (
+from jitterloop.protocol.arbitration import arbitrate, arbitration_key
+from jitterloop.protocol.codec import (
     ACTUATION_IDS,
     BACKGROUND_IDS,
     COUNTER_MODULO,
@@ -66,7 +66,7 @@ from protocol.codec import (
     load_database,
     quantize,
 )
-from protocol.keys import DEFAULT_PREFIX, KeyExprError, Keys, validate_chunk, validate_prefix
+from jitterloop.protocol.keys import DEFAULT_PREFIX, KeyExprError, Keys, validate_chunk, validate_prefix
 
 __all__ = [
     # frame

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from protocol.frame import CanFrame
+from jitterloop.protocol.frame import CanFrame
 
 __all__ = ["arbitration_key", "arbitrate"]
 

@@ -2,7 +2,7 @@
 
 A :class:`BitTiming` is the nominal bit rate of a classic CAN bus. Frame
 length counts the stuff bits actually inserted into the frame's own bits
-(:mod:`protocol.stuffing`), rather than the worst case or none at all (as
+(:mod:`jitterloop.protocol.stuffing`), rather than the worst case or none at all (as
 TrueTime's CAN model does), and adds the fixed-form tail: CRC delimiter,
 ACK slot and delimiter, end of frame and the interframe space.
 
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.frame import CanFrame
-from protocol.stuffing import frame_stuff_bits, unstuffed_length
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.stuffing import frame_stuff_bits, unstuffed_length
 
 __all__ = [
     "BitTiming",

@@ -47,7 +47,7 @@ from typing import Any
 import cantools
 from cantools.database.can import Database, Message, Signal
 
-from protocol.frame import CanFrame
+from jitterloop.protocol.frame import CanFrame
 
 __all__ = [
     "Codec",
@@ -73,7 +73,7 @@ __all__ = [
     "quantize",
 ]
 
-#: Loop names, as in :class:`protocol.keys.Keys`.
+#: Loop names, as in :class:`jitterloop.protocol.keys.Keys`.
 LOOPS = ("l1", "l2")
 #: Id of each loop's M1 (sensor to controller) message.
 SAMPLE_IDS = MappingProxyType({"l1": 0x110, "l2": 0x120})
@@ -229,7 +229,7 @@ def load_database() -> Database:
     >>> hex(load_database().get_message_by_name("L1_M1_Sample").frame_id)
     '0x110'
     """
-    text = resources.files("protocol").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
+    text = resources.files("jitterloop.protocol").joinpath(DBC_RESOURCE).read_text(encoding="utf-8")
     database = cantools.database.load_string(text, database_format="dbc", strict=True)
     assert isinstance(database, Database)
     return database
@@ -599,7 +599,7 @@ class Codec:
 
         Examples
         --------
-        >>> from protocol.frame import CanFrame
+        >>> from jitterloop.protocol.frame import CanFrame
         >>> Codec().decode(CanFrame(0x200, bytes.fromhex("720d0100")))
         BackgroundMessage(name='BG_Status', signals=mappingproxy({'mode': 2, 'temperature': 21.5, 'seq': 1}))
         """

@@ -64,7 +64,7 @@ class CanFrame:
     >>> CanFrame(0x800, b"")
     Traceback (most recent call last):
     ...
-    protocol.frame.FrameError: arbitration_id: expected a standard (11-bit) id in 0x000..0x7FF, got 0x800
+    jitterloop.protocol.frame.FrameError: arbitration_id: expected a standard (11-bit) id in 0x000..0x7FF, got 0x800
     """
 
     arbitration_id: int

@@ -60,7 +60,7 @@ def validate_prefix(prefix: str) -> str:
     >>> validate_prefix("lab/*")
     Traceback (most recent call last):
     ...
-    protocol.keys.KeyExprError: prefix: expected no '*' (a Zenoh wildcard or reserved character), got 'lab/*'
+    jitterloop.protocol.keys.KeyExprError: prefix: expected no '*' (a Zenoh wildcard or reserved character), got 'lab/*'
     """
     return _validate("prefix", prefix, allow_slash=True)
 

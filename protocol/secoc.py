@@ -34,7 +34,7 @@ the classic worst case ``55 + 10 s`` bits either way.
 
 Examples
 --------
->>> from protocol.codec import Codec
+>>> from jitterloop.protocol.codec import Codec
 >>> codec = Codec()
 >>> secoc = SecOC(bytes(range(16)), codec)
 >>> frame = secoc.protect(codec.encode_sample("l1", 1.5, 7), freshness=7)
@@ -55,8 +55,8 @@ from cantools.database.can import Message
 from cantools.database.can.formats.arxml.message_specifics import AutosarMessageSpecifics
 from cantools.database.can.formats.arxml.secoc_properties import AutosarSecOCProperties
 
-from protocol.codec import ACTUATION_IDS, COUNTER_MODULO, SAMPLE_IDS, BadFrameError, Codec
-from protocol.frame import CanFrame
+from jitterloop.protocol.codec import ACTUATION_IDS, COUNTER_MODULO, SAMPLE_IDS, BadFrameError, Codec
+from jitterloop.protocol.frame import CanFrame
 
 __all__ = [
     "SecOC",
@@ -147,7 +147,7 @@ def accept_freshness(last: int | None, counter: int, hint: int | None = None) ->
     >>> accept_freshness(300, 300 % 256 - 5)
     Traceback (most recent call last):
     ...
-    protocol.secoc.StaleFrameError: counter 39 is 5 behind the last accepted counter 44 (replay or reorder)
+    jitterloop.protocol.secoc.StaleFrameError: counter 39 is 5 behind the last accepted counter 44 (replay or reorder)
     """
     counter = int(counter)
     if last is None:
@@ -217,7 +217,7 @@ class SecOC:
     key : bytes
         At least :data:`MIN_KEY_BYTES` bytes.
     codec : Codec, optional
-        For the DBC messages (default: a fresh :class:`~protocol.codec.Codec`).
+        For the DBC messages (default: a fresh :class:`~jitterloop.protocol.codec.Codec`).
     """
 
     def __init__(self, key: bytes, codec: Codec | None = None):

@@ -16,8 +16,8 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 
-from protocol.crc import CRC15_BITS, crc15_int
-from protocol.frame import CanFrame
+from jitterloop.protocol.crc import CRC15_BITS, crc15_int
+from jitterloop.protocol.frame import CanFrame
 
 __all__ = [
     "STUFF_RUN",

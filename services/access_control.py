@@ -18,10 +18,10 @@ each container only its own line (``JITTERLOOP_CREDENTIALS``) and the router
 the whole file for per-service secrets.
 
 **SecOC**: :func:`secoc_from_config` reads the key file the configuration
-names (:func:`protocol.secoc.load_key`).
+names (:func:`jitterloop.protocol.secoc.load_key`).
 
 **Node options**: :func:`configured_factory` wraps
-:func:`services.distributed.make_factory`: it gives the sensor, controller and
+:func:`jitterloop.services.distributed.make_factory`: it gives the sensor, controller and
 actuator the SecOC layer, the actuator its watchdog and the controller its
 checkpoint (restored when the checkpoint belongs to the same run).
 """
@@ -34,11 +34,11 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-from protocol.secoc import SecOC, load_key
+from jitterloop.protocol.secoc import SecOC, load_key
 
-from .checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint, plant_state_from_json,
+from jitterloop.services.checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint, plant_state_from_json,
                          plant_state_to_json, run_id)
-from .distributed import make_factory
+from jitterloop.services.distributed import make_factory
 
 __all__ = ["SecurityConfig", "acl_config", "router_cfg", "client_cfg", "read_credentials", "write_credentials",
            "write_key_file", "secoc_from_config", "configure_node", "configured_factory", "PROTECTED_KEYS"]

@@ -7,7 +7,7 @@ fails a check is dropped and counted by reason (state ``dropped`` and a
 * the codec: wrong length (``length``), not this loop's M2 (``unknown_id``),
   a value outside the DBC range (``range``);
 * the value is finite and inside ``u_limits`` (``non_finite``, ``range``);
-* the counter against the last accepted one (:func:`protocol.secoc.accept_freshness`):
+* the counter against the last accepted one (:func:`jitterloop.protocol.secoc.accept_freshness`):
   a repeat (``duplicate``) or a jump back within 128 (``stale``);
 * with SecOC on, the truncated MAC for the rebuilt freshness value (``mac``).
 
@@ -24,11 +24,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Codec, NonFiniteError, SignalRangeError
-from protocol.secoc import SecOC, accept_freshness
+from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Codec, NonFiniteError, SignalRangeError
+from jitterloop.protocol.secoc import SecOC, accept_freshness
 
-from .messages import Applied, BusFrame
-from .node import Send, Step, drop_frame
+from jitterloop.services.messages import Applied, BusFrame
+from jitterloop.services.node import Send, Step, drop_frame
 
 __all__ = ["ActuatorState", "ActuatorNode", "FAIL_SAFE_HOLD"]
 

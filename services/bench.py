@@ -24,9 +24,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from analysis.timing import wall_clock_timing
+from jitterloop.analysis.timing import wall_clock_timing
 
-from .experiment import Scenario, paper_scenarios, run_inproc
+from jitterloop.services.experiment import Scenario, paper_scenarios, run_inproc
 
 __all__ = ["BENCHMARKS", "run_benchmarks"]
 
@@ -51,7 +51,7 @@ def bench_run(quick: bool) -> dict:
 
 
 def bench_inproc100(quick: bool) -> dict:
-    from .reproduce import reproduce
+    from jitterloop.services.reproduce import reproduce
 
     seeds = 10 if quick else 100
     out = {}
@@ -65,7 +65,7 @@ def bench_inproc100(quick: bool) -> dict:
 
 
 def bench_zenoh1(quick: bool) -> dict:
-    from .reproduce import reproduce
+    from jitterloop.services.reproduce import reproduce
 
     res = {}
     for transport in ("inproc", "zenoh"):
@@ -82,7 +82,7 @@ def bench_zenoh1(quick: bool) -> dict:
 
 
 def bench_wall(quick: bool) -> dict:
-    from .launcher import run_stacks
+    from jitterloop.services.launcher import run_stacks
 
     speed = 10.0
     n = 60 if quick else 300
@@ -95,21 +95,21 @@ def bench_wall(quick: bool) -> dict:
 
 
 def bench_analyze(quick: bool) -> dict:
-    from .cli_record import bench_analyze as run
+    from jitterloop.services.cli_record import bench_analyze as run
 
     return run(repeat=1 if quick else 3)
 
 
 def bench_sweep(quick: bool) -> dict:
-    from analysis.sweep import bench_sweep as run
+    from jitterloop.analysis.sweep import bench_sweep as run
 
-    from .cli_sweep import run_point
+    from jitterloop.services.cli_sweep import run_point
 
     return run(run_point, repeats=1 if quick else 3)
 
 
 def bench_diagnose(quick: bool) -> dict:
-    from analysis.diagnose.bench import bench_diagnose as run
+    from jitterloop.analysis.diagnose.bench import bench_diagnose as run
 
     rows = run((1_000, 10_000) if quick else (1_000, 10_000, 30_000, 100_000))
     return {f"samples_{r['samples']}_s": r["seconds"] for r in rows} | {"target_100k_s": 30}

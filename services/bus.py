@@ -5,9 +5,9 @@ that finds the bus idle starts one bit time later (the start-of-frame
 synchronises on the bit grid), so frames queued within the same bit contend;
 frames that find it busy contend when the interframe space ends. All waiting
 frames arbitrate and the lowest identifier wins
-(:func:`protocol.arbitration.arbitrate`); transmission is non-preemptive. A
+(:func:`jitterloop.protocol.arbitration.arbitrate`); transmission is non-preemptive. A
 frame holds the bus for its exact bit length at the bitrate, stuffing
-counted on its real bits (:func:`protocol.bit_timing.frame_bit_length`): it
+counted on its real bits (:func:`jitterloop.protocol.bit_timing.frame_bit_length`): it
 is delivered to the receivers whose acceptance filter takes its id at the
 end of its EOF, and the bus is free again after the 3-bit interframe space.
 
@@ -21,7 +21,7 @@ Configuration, not node code, adds:
 * **background traffic**: periodic and sporadic (seeded exponential
   inter-arrival) frames of other ids, competing for the bus;
 * **bit errors** at a rate per bit (seeded): the corrupted frame is cut by
-  an error frame (:func:`protocol.bit_timing.error_recovery_duration`) and
+  an error frame (:func:`jitterloop.protocol.bit_timing.error_recovery_duration`) and
   arbitrates again for its retransmission.
 
 What it omits: bit-level synchronisation and propagation delay, overload
@@ -37,13 +37,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.arbitration import arbitration_key
-from protocol.bit_timing import BitTiming, INTERFRAME_BITS, error_frame_bits, frame_bit_length
-from protocol.codec import Codec
-from protocol.frame import CanFrame
+from jitterloop.protocol.arbitration import arbitration_key
+from jitterloop.protocol.bit_timing import BitTiming, INTERFRAME_BITS, error_frame_bits, frame_bit_length
+from jitterloop.protocol.codec import Codec
+from jitterloop.protocol.frame import CanFrame
 
-from .messages import BusFrame
-from .node import Send, Step
+from jitterloop.services.messages import BusFrame
+from jitterloop.services.node import Send, Step
 
 __all__ = ["BackgroundSource", "BusConfig", "CanBusNode"]
 

@@ -11,10 +11,10 @@ Two kinds of chaos:
   :class:`ChaosNode` wraps the controller and the actuator, counts what
   attacker frames they accepted, and can *crash* the controller (every
   message lost for some samples) and restart it from its checkpoint file
-  (:mod:`services.checkpoint`), as ``kill -9`` and a restart would;
+  (:mod:`jitterloop.services.checkpoint`), as ``kill -9`` and a restart would;
 * **processes** (:func:`run_kill9`, wall clock): the loop's services as OS
   processes; one is killed with SIGKILL mid-run and started again; it
-  rejoins the running loop (:meth:`services.zenoh_runtime.Coordinator.run_wall`).
+  rejoins the running loop (:meth:`jitterloop.services.zenoh_runtime.Coordinator.run_wall`).
 
 The report (:class:`ChaosReport`): faults injected, faults detected
 (attacker frames the nodes rejected, by reason), attacker frames accepted,
@@ -43,22 +43,22 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from protocol.codec import ACTUATION_IDS, SAMPLE_IDS
-from protocol.frame import CanFrame
-from protocol.secoc import SecOC
+from jitterloop.protocol.codec import ACTUATION_IDS, SAMPLE_IDS
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.secoc import SecOC
 
-from .access_control import write_key_file
-from .checkpoint import CheckpointWriter, checkpoint_path, load_checkpoint
-from .distributed import node_kinds
-from .experiment import LINKS, Scenario, build_nodes
-from .inproc import InProcessRuntime
-from .messages import BusFrame
-from .node import Step
-from .service import run_campaign, run_service
-from .service_config import load_service_config
-from .wiring import Wiring
-from .zenoh_config import SessionOptions, free_tcp_port, zenoh_config
-from .zenoh_runtime import Coordinator, LoopKeys
+from jitterloop.services.access_control import write_key_file
+from jitterloop.services.checkpoint import CheckpointWriter, checkpoint_path, load_checkpoint
+from jitterloop.services.distributed import node_kinds
+from jitterloop.services.experiment import LINKS, Scenario, build_nodes
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.messages import BusFrame
+from jitterloop.services.node import Step
+from jitterloop.services.service import run_campaign, run_service
+from jitterloop.services.service_config import load_service_config
+from jitterloop.services.wiring import Wiring
+from jitterloop.services.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
+from jitterloop.services.zenoh_runtime import Coordinator, LoopKeys
 
 __all__ = ["ChaosPlan", "SCENARIOS", "ChaosBus", "ChaosNode", "ChaosReport", "run_chaos", "chaos_plan",
            "run_kill9", "Kill9Result", "ATTACKER", "RECOVERY_TOLERANCE", "RECOVERY_HOLD",
@@ -427,7 +427,7 @@ CHILD_SERVICES = ("sensor", "bus", "controller", "actuator", "plant", "recorder"
 
 
 def serve_child(name: str, config_path) -> int:
-    """``python -m services.chaos child NAME --config FILE``: one service, with the
+    """``python -m jitterloop.services.chaos child NAME --config FILE``: one service, with the
     configuration's protections (SecOC, watchdog, checkpoint) on its node."""
     return run_service(name, load_service_config(config_path))
 
@@ -480,7 +480,7 @@ def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
 def _spawn(name: str, config: Path, log: Path) -> subprocess.Popen:
     env = dict(os.environ)
     env.setdefault("CI", "1")
-    cmd = [sys.executable, "-m", "services.chaos", "child", name, "--config", str(config)]
+    cmd = [sys.executable, "-m", "jitterloop.services.chaos", "child", name, "--config", str(config)]
     return subprocess.Popen(cmd, stdout=log.open("ab"), stderr=subprocess.STDOUT, env=env, cwd=os.getcwd())
 
 
@@ -565,7 +565,7 @@ def _digests(folder: Path) -> dict[str, str]:
 
 
 def _main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m services.chaos")
+    p = argparse.ArgumentParser(prog="python -m jitterloop.services.chaos")
     sub = p.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("child", help="run one service with the configuration's protections")
     c.add_argument("name")

@@ -1,6 +1,6 @@
 """Checkpoints: the controller's estimator (and the simulated plant's state) on disk, written as the loop runs.
 
-After every sample the controller hands its :class:`~services.controller.ControllerState`
+After every sample the controller hands its :class:`~jitterloop.services.controller.ControllerState`
 to a :class:`CheckpointWriter`, which writes it as JSON to a temporary file in
 the same folder and moves it into place with :func:`os.replace` (atomic on
 POSIX and Windows): a reader, or a controller restarted after ``kill -9``,
@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.rls import RlsState
-from plant.simulator import PlantState
+from jitterloop.plant.rls import RlsState
+from jitterloop.plant.simulator import PlantState
 
-from .controller import ControllerState
-from .pole_placement import Controller
+from jitterloop.services.controller import ControllerState
+from jitterloop.services.pole_placement import Controller
 
 __all__ = ["CheckpointWriter", "write_atomic", "load_checkpoint", "state_to_json", "state_from_json", "run_id",
            "checkpoint_path", "FORMAT", "PLANT_FORMAT", "plant_state_to_json", "plant_state_from_json"]

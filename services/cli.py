@@ -22,12 +22,12 @@ class CliError(Exception):
 #: is imported (a service process starts in a fraction of a second); ``--help``
 #: imports them all.
 _REGISTRARS: dict[str, tuple[str, ...]] = {
-    "services.cli_diagnose": ("diagnose", "make-cases"),
-    "services.cli_sweep": ("sweep",),
-    "services.cli_report": ("report",),
-    "services.cli_record": ("view", "analyze"),
-    "services.cli_sensitivity": ("sensitivity",),
-    "services.cli_chaos": ("chaos",),
+    "jitterloop.services.cli_diagnose": ("diagnose", "make-cases"),
+    "jitterloop.services.cli_sweep": ("sweep",),
+    "jitterloop.services.cli_report": ("report",),
+    "jitterloop.services.cli_record": ("view", "analyze"),
+    "jitterloop.services.cli_sensitivity": ("sensitivity",),
+    "jitterloop.services.cli_chaos": ("chaos",),
 }
 _CORE_COMMANDS = ("reproduce", "run", "service", "bench", "keygen")
 
@@ -43,9 +43,9 @@ def _fresh_dir(path: Path) -> Path:
 
 
 def _cmd_reproduce(args) -> int:
-    from analysis.report import load_runs, write_report
+    from jitterloop.analysis.report import load_runs, write_report
 
-    from .reproduce import reproduce
+    from jitterloop.services.reproduce import reproduce
 
     if args.seeds < 1:
         raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
@@ -68,12 +68,12 @@ def _cmd_reproduce(args) -> int:
 def _cmd_run(args) -> int:
     import json
 
-    from analysis.metrics import run_metrics
-    from analysis.recording import read_recording, runlogs
+    from jitterloop.analysis.metrics import run_metrics
+    from jitterloop.analysis.recording import read_recording, runlogs
 
-    from analysis.timing import wall_clock_timing
-    from .experiment import Scenario
-    from .launcher import run_stacks
+    from jitterloop.analysis.timing import wall_clock_timing
+    from jitterloop.services.experiment import Scenario
+    from jitterloop.services.launcher import run_stacks
 
     if not args.speed > 0:
         raise CliError(f"--speed: expected a number > 0, got {args.speed}")
@@ -105,12 +105,12 @@ def _run_shared_bus(args) -> int:
 
     import numpy as np
 
-    from analysis.metrics import run_metrics
+    from jitterloop.analysis.metrics import run_metrics
 
-    from .experiment import Scenario
-    from .recording import RecordingWriter
-    from .service import recording_metadata
-    from .shared_bus import DEFAULT_BACKGROUND, run_shared_bus
+    from jitterloop.services.experiment import Scenario
+    from jitterloop.services.recording import RecordingWriter
+    from jitterloop.services.service import recording_metadata
+    from jitterloop.services.shared_bus import DEFAULT_BACKGROUND, run_shared_bus
 
     if args.clock != "virtual":
         raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall)")
@@ -143,8 +143,8 @@ def _run_shared_bus(args) -> int:
 
 
 def _cmd_keygen(args) -> int:
-    from .access_control import write_credentials, write_key_file
-    from .service_config import SERVICES
+    from jitterloop.services.access_control import write_credentials, write_key_file
+    from jitterloop.services.service_config import SERVICES
 
     args.dir.mkdir(parents=True, exist_ok=True)
     key, users = args.dir / "jitterloop.key", args.dir / "users.txt"
@@ -159,15 +159,15 @@ def _cmd_keygen(args) -> int:
 
 
 def _cmd_service(args) -> int:
-    from .service import run_service
-    from .service_config import load_service_config
+    from jitterloop.services.service import run_service
+    from jitterloop.services.service_config import load_service_config
 
     config = load_service_config(args.config)
     return run_service(args.name, config)
 
 
 def _cmd_bench(args) -> int:
-    from .bench import run_benchmarks
+    from jitterloop.services.bench import run_benchmarks
 
     run_benchmarks(quick=args.quick, only=args.only, out=args.json)
     return 0
@@ -183,6 +183,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             "variable sampling to actuation delay', run, recorded and analysed."
         ),
     )
+    from jitterloop import __version__
+
+    parser.add_argument("--version", action="version", version=f"jitterloop {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser(
@@ -244,7 +247,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("dir", type=Path, help="folder for the two files")
     p.set_defaults(func=_cmd_keygen)
 
-    from .service_config import SERVICES
+    from jitterloop.services.service_config import SERVICES
 
     p = sub.add_parser(
         "service",

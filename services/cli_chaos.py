@@ -1,7 +1,7 @@
 """``jitterloop chaos SCENARIO``: run the loop under injected faults and report.
 
 In-process scenarios (virtual time, deterministic) come from
-:data:`services.chaos.SCENARIOS`; ``kill9`` runs the services as processes on
+:data:`jitterloop.services.chaos.SCENARIOS`; ``kill9`` runs the services as processes on
 the wall clock and kills one with SIGKILL mid-run (``--service``). The report
 (faults injected, faults detected, samples lost, maximum deviation of ``y``
 from the fault-free run) is printed and written to ``OUT/chaos-SCENARIO.json``.
@@ -16,8 +16,8 @@ __all__ = ["register"]
 
 
 def _cmd_chaos(args) -> int:
-    from .chaos import SCENARIOS, chaos_plan, run_chaos, run_kill9, kill9_report
-    from .experiment import Scenario
+    from jitterloop.services.chaos import SCENARIOS, chaos_plan, run_chaos, run_kill9, kill9_report
+    from jitterloop.services.experiment import Scenario
 
     scenario = Scenario(args.plant, args.delay, args.model, args.seed)
     out = Path(args.out)
@@ -50,7 +50,7 @@ def _cmd_chaos(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``chaos`` to the ``jitterloop`` parser."""
-    from .chaos import SCENARIOS
+    from jitterloop.services.chaos import SCENARIOS
 
     p = subparsers.add_parser(
         "chaos", help="run the loop while injecting faults and report what was detected and what it cost",

@@ -2,7 +2,7 @@
 
 ``diagnose DATA --model MODEL.toml --json OUT.json [--plot OUT.png] [--rrd OUT.rrd]``
 replays the recorded input through the nominal model, locates and names the
-mismatch and writes the ``OUT.json`` contract of :mod:`analysis.diagnose.result`.
+mismatch and writes the ``OUT.json`` contract of :mod:`jitterloop.analysis.diagnose.result`.
 ``make-cases DIR`` writes the seeded concealed-effect data sets.
 User errors (a missing file, a missing column, a non-uniform time column)
 exit with status 2 and one line naming the file and the field.
@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .cli import CliError
+from jitterloop.services.cli import CliError
 
 __all__ = ["register"]
 
@@ -33,7 +33,7 @@ def _progress(total: int, desc: str, quiet: bool):
 
 
 def _cmd_diagnose(args) -> int:
-    from analysis.diagnose import DEFAULT_CANDIDATES, diagnose, load_data, load_model
+    from jitterloop.analysis.diagnose import DEFAULT_CANDIDATES, diagnose, load_data, load_model
 
     for flag, p in (("--json", args.json), ("--plot", args.plot), ("--rrd", args.rrd)):
         if p is not None and not p.parent.exists():
@@ -49,11 +49,11 @@ def _cmd_diagnose(args) -> int:
             bar.close()
     args.json.write_text(d.to_json() + "\n")
     if args.plot is not None:
-        from analysis.diagnose.plot import plot_diagnosis
+        from jitterloop.analysis.diagnose.plot import plot_diagnosis
 
         plot_diagnosis(d, args.plot)
     if args.rrd is not None:
-        from analysis.diagnose.rerun_view import write_rrd
+        from jitterloop.analysis.diagnose.rerun_view import write_rrd
 
         write_rrd(d, args.rrd)
     if not args.quiet:
@@ -63,7 +63,7 @@ def _cmd_diagnose(args) -> int:
 
 
 def _cmd_make_cases(args) -> int:
-    from analysis.diagnose.cases import CASE_EFFECTS, PLANTS, make_cases
+    from jitterloop.analysis.diagnose.cases import CASE_EFFECTS, PLANTS, make_cases
 
     if args.seeds < 1:
         raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
@@ -92,7 +92,7 @@ def _cmd_make_cases(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``diagnose`` and ``make-cases`` to the ``jitterloop`` parser."""
-    from plant.effects import VOCABULARY
+    from jitterloop.plant.effects import VOCABULARY
 
     p = subparsers.add_parser(
         "diagnose",

@@ -6,14 +6,14 @@
   ``WAYLAND_DISPLAY``) it says how to open the file elsewhere and exits 1.
   ``--print`` shows ``rerun rrd print`` of the file instead.
 * ``jitterloop analyze REC.mcap [--json]``: ISE (sampled and continuous, as
-  :func:`analysis.metrics.run_metrics`), final parameters and their
-  convergence (:mod:`analysis.convergence`), from the file alone
-  (:func:`analysis.recording.analyze_recording`). Warnings (a truncated or
+  :func:`jitterloop.analysis.metrics.run_metrics`), final parameters and their
+  convergence (:mod:`jitterloop.analysis.convergence`), from the file alone
+  (:func:`jitterloop.analysis.recording.analyze_recording`). Warnings (a truncated or
   damaged file) go to stderr and into the JSON.
 
 :func:`bench_analyze` times ``analyze`` on a synthetic one-hour second-order
 recording (it lives here, not in ``analysis/``, because it writes the file
-with :class:`services.recording.RecordingWriter` and ``analysis/`` never
+with :class:`jitterloop.services.recording.RecordingWriter` and ``analysis/`` never
 imports ``services/``).
 """
 
@@ -32,12 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.recording import analyze_recording, read_recording
-from analysis.theory import zero_delay_params
-from plant.lti import preset
+from jitterloop.analysis.recording import analyze_recording, read_recording
+from jitterloop.analysis.theory import zero_delay_params
+from jitterloop.plant.lti import preset
 
-from .cli import CliError
-from .recording import RecordingWriter
+from jitterloop.services.cli import CliError
+from jitterloop.services.recording import RecordingWriter
 
 __all__ = ["register", "rerun_executable", "has_display", "analyze_text", "synthetic_telemetry", "bench_analyze"]
 
@@ -91,7 +91,7 @@ def _fmt(x, spec: str = ".6g") -> str:
 
 
 def analyze_text(result) -> str:
-    """The human-readable table of an :class:`analysis.recording.RecordingAnalysis`."""
+    """The human-readable table of an :class:`jitterloop.analysis.recording.RecordingAnalysis`."""
     md, m, log = result.metadata, result.metrics, result.log
     state = "TRUNCATED (read up to its last complete chunk)" if result.truncated else "complete"
     lines = [
@@ -227,8 +227,8 @@ def bench_analyze(n_samples: int = 11_000, repeat: int = 3, rrd: bool = True) ->
 
     Returns a dict: ``n_samples``, ``n_records``, ``mcap_bytes``,
     ``write_s`` (MCAP + ``.rrd`` when ``rrd``), ``read_s`` (median of
-    :func:`analysis.recording.read_recording`), ``analyze_s`` (median of
-    ``repeat`` runs of :func:`analysis.recording.analyze_recording`, read
+    :func:`jitterloop.analysis.recording.read_recording`), ``analyze_s`` (median of
+    ``repeat`` runs of :func:`jitterloop.analysis.recording.analyze_recording`, read
     included), ``analyze_runs_s``, ``target_s`` (2.0) and ``ok``.
     """
     recs, md = synthetic_telemetry(n_samples)

@@ -1,6 +1,6 @@
 """``jitterloop report RUN_DIR``: the Markdown report with Tables 1-5, figures 3-12 and box plots.
 
-See :mod:`analysis.report`. The per-sample data come from each run's
+See :mod:`jitterloop.analysis.report`. The per-sample data come from each run's
 recording; rows without one (older report.json files) are re-run in process
 (:func:`rerun_row`).
 """
@@ -10,11 +10,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from analysis.report import load_runs, read_report_json, write_report
-from analysis.runlog import RunLog
+from jitterloop.analysis.report import load_runs, read_report_json, write_report
+from jitterloop.analysis.runlog import RunLog
 
-from .cli import CliError
-from .experiment import Scenario, run_inproc
+from jitterloop.services.cli import CliError
+from jitterloop.services.experiment import Scenario, run_inproc
 
 __all__ = ["rerun_row", "register"]
 

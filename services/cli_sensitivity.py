@@ -1,6 +1,6 @@
 """``jitterloop sensitivity``: the paper's experiment with one choice changed at a time.
 
-See :mod:`services.sensitivity` for the factors and their variants and
+See :mod:`jitterloop.services.sensitivity` for the factors and their variants and
 ``docs/paper-comparison.md`` for what the study says.
 """
 
@@ -9,13 +9,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .cli import CliError, _default_out, _fresh_dir
+from jitterloop.services.cli import CliError, _default_out, _fresh_dir
 
 __all__ = ["register"]
 
 
 def _cmd_sensitivity(args) -> int:
-    from services.sensitivity import VARIANTS, format_study, run_study, variant_by_name
+    from jitterloop.services.sensitivity import VARIANTS, format_study, run_study, variant_by_name
 
     if args.seeds < 1:
         raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")

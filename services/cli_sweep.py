@@ -1,6 +1,6 @@
 """``jitterloop sweep``: degradation curves over the delay bound and the sampling period.
 
-See :mod:`analysis.sweep` for what is swept and why; this module maps the
+See :mod:`jitterloop.analysis.sweep` for what is swept and why; this module maps the
 command line to it and supplies the runner (the in-process runtime).
 """
 
@@ -10,8 +10,8 @@ import argparse
 import time
 from pathlib import Path
 
-from analysis.runlog import RunLog, runlog_from_telemetry
-from analysis.sweep import (
+from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
+from jitterloop.analysis.sweep import (
     DEFAULT_BOUNDS,
     PAPER_SAMPLES,
     experiment_for,
@@ -24,25 +24,25 @@ from analysis.sweep import (
     write_sweep_json,
 )
 
-from .cli import CliError, _default_out, _fresh_dir
-from .experiment import LINKS, N_SAMPLES, Scenario, build_nodes
-from .inproc import InProcessRuntime
-from .wiring import Wiring
+from jitterloop.services.cli import CliError, _default_out, _fresh_dir
+from jitterloop.services.experiment import LINKS, N_SAMPLES, Scenario, build_nodes
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.wiring import Wiring
 
 __all__ = ["run_point", "parse_bounds", "register"]
 
 
-if N_SAMPLES != PAPER_SAMPLES:  # pragma: no cover - guards the convention of analysis.sweep
-    raise ImportError(f"analysis.sweep assumes {PAPER_SAMPLES} samples per run, services.experiment has {N_SAMPLES}")
+if N_SAMPLES != PAPER_SAMPLES:  # pragma: no cover - guards the convention of jitterloop.analysis.sweep
+    raise ImportError(f"jitterloop.analysis.sweep assumes {PAPER_SAMPLES} samples per run, jitterloop.services.experiment has {N_SAMPLES}")
 
 
 def run_point(point: SweepPoint) -> RunLog:
     """Run one sweep point in process: a ``uniform`` delay with the point's bound and period.
 
-    The experiment stays in seconds (:func:`analysis.sweep.experiment_for`):
+    The experiment stays in seconds (:func:`jitterloop.analysis.sweep.experiment_for`):
     the run's length and the reference's half period are scaled by the
     paper's ``h`` over the point's; at the paper's ``h`` this is exactly
-    :func:`services.experiment.run_inproc` of the scenario.
+    :func:`jitterloop.services.experiment.run_inproc` of the scenario.
     """
     n_samples, half_period = experiment_for(point.plant, point.h)
     scenario = Scenario(

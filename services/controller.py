@@ -11,7 +11,7 @@ reason (telemetry channel ``drop``); the controller keeps its estimate and
 its last controller. Checks, in order: the codec (``length``,
 ``unknown_id``, ``range``), the loop, a finite ``y`` (``non_finite``), the
 counter against the last accepted one (``duplicate``, ``stale``: see
-:func:`protocol.secoc.accept_freshness`) and, with SecOC on, the truncated MAC
+:func:`jitterloop.protocol.secoc.accept_freshness`) and, with SecOC on, the truncated MAC
 (``mac``).
 
 Missing samples (the counter jumped ahead: frames were lost) are counted in
@@ -22,7 +22,7 @@ next ``n`` samples, whose regressors would contain the filled values
 (``rls_rejected``): the estimate and the controller stay the last good ones.
 
 ``checkpoint`` (optional, set by the service factory) gets the state after
-every sample (:mod:`services.checkpoint`); a restarted controller resumes from
+every sample (:mod:`jitterloop.services.checkpoint`); a restarted controller resumes from
 it.
 """
 
@@ -33,15 +33,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from plant.arx import ArxStructure
-from plant.rls import RlsState, rls_init, rls_update
+from jitterloop.plant.arx import ArxStructure
+from jitterloop.plant.rls import RlsState, rls_init, rls_update
 
-from protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Codec, NonFiniteError, quantize
-from protocol.secoc import SecOC, accept_freshness
+from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Codec, NonFiniteError, quantize
+from jitterloop.protocol.secoc import SecOC, accept_freshness
 
-from .messages import BusFrame
-from .node import Send, Step, drop_frame
-from .pole_placement import Controller, DesignSpec, SingularDesign, design
+from jitterloop.services.messages import BusFrame
+from jitterloop.services.node import Send, Step, drop_frame
+from jitterloop.services.pole_placement import Controller, DesignSpec, SingularDesign, design
 
 #: Most lost samples whose outputs are predicted: a longer gap starts its
 #: prediction from the last known outputs this many samples before the end.

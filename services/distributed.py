@@ -4,7 +4,7 @@ Two launchers share everything below them:
 
 * :func:`run_in_threads` opens one Zenoh session per service inside this
   process (each host on its own thread) - what pytest uses;
-* :mod:`services.launcher` starts each service as its own OS process with
+* :mod:`jitterloop.services.launcher` starts each service as its own OS process with
   ``jitterloop service NAME --config FILE`` - what ``reproduce`` and compose
   use.
 
@@ -21,9 +21,9 @@ from dataclasses import asdict, dataclass, field
 
 import zenoh
 
-from .experiment import LINKS, Scenario, build_nodes
-from .zenoh_config import SessionOptions, free_tcp_port, zenoh_config
-from .zenoh_runtime import Coordinator, LoopKeys, NodeHost, TelemetryCollector
+from jitterloop.services.experiment import LINKS, Scenario, build_nodes
+from jitterloop.services.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
+from jitterloop.services.zenoh_runtime import Coordinator, LoopKeys, NodeHost, TelemetryCollector
 
 __all__ = ["NODE_NAMES", "node_ports", "node_kinds", "make_factory", "scenario_setup", "run_in_threads", "Campaign"]
 

@@ -3,7 +3,7 @@
 A :class:`Scenario` names a plant preset, a delay profile, a model and a
 seed; :func:`build_loop` wires sensor, CAN bus, controller, actuator and
 plant; :func:`run_inproc` runs it on the in-process runtime and returns the
-telemetry as a :class:`analysis.runlog.RunLog`.
+telemetry as a :class:`jitterloop.analysis.runlog.RunLog`.
 
 The bus carries M1 and M2 as real frames (500 kbit/s by default) and holds
 M2 of sample ``k`` so that the actuator applies ``u(k)`` at
@@ -15,20 +15,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from analysis.runlog import RunLog, runlog_from_telemetry
-from plant.arx import arx_model
-from plant.delays import DelayProfile, delay_profile
-from plant.lti import preset
-from protocol.codec import ACTUATION_IDS, SAMPLE_IDS, Codec
+from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
+from jitterloop.plant.arx import arx_model
+from jitterloop.plant.delays import DelayProfile, delay_profile
+from jitterloop.plant.lti import preset
+from jitterloop.protocol.codec import ACTUATION_IDS, SAMPLE_IDS, Codec
 
-from .actuator import ActuatorNode
-from .controller import ControllerConfig, ControllerNode
-from .inproc import InProcessRuntime
-from .bus import BusConfig, CanBusNode
-from .plant_host import PlantNode
-from .pole_placement import design_spec
-from .sensor import SensorNode
-from .wiring import Wiring
+from jitterloop.services.actuator import ActuatorNode
+from jitterloop.services.controller import ControllerConfig, ControllerNode
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.bus import BusConfig, CanBusNode
+from jitterloop.services.plant_host import PlantNode
+from jitterloop.services.pole_placement import design_spec
+from jitterloop.services.sensor import SensorNode
+from jitterloop.services.wiring import Wiring
 
 __all__ = ["Scenario", "N_SAMPLES", "LINKS", "BITRATE", "bus_config", "build_nodes", "build_loop", "run_inproc", "paper_scenarios"]
 

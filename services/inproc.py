@@ -14,7 +14,7 @@ instant*:
    transport interleaves arrivals;
 4. rounds repeat until no message is left at ``T``, then time advances.
 
-Node priorities (:data:`services.node.PRIORITY`) make same-instant work
+Node priorities (:data:`jitterloop.services.node.PRIORITY`) make same-instant work
 follow the stated order: sample, bus, controller, actuator, plant.
 """
 
@@ -23,8 +23,8 @@ from __future__ import annotations
 import heapq
 import math
 
-from .node import PRIORITY
-from .wiring import Wiring
+from jitterloop.services.node import PRIORITY
+from jitterloop.services.wiring import Wiring
 
 __all__ = ["InProcessRuntime", "node_order"]
 
@@ -35,7 +35,7 @@ def node_order(wiring: Wiring) -> list[str]:
 
 
 class InProcessRuntime:
-    """Host a :class:`~services.wiring.Wiring` of nodes in one process.
+    """Host a :class:`~jitterloop.services.wiring.Wiring` of nodes in one process.
 
     Parameters
     ----------

@@ -21,12 +21,12 @@ from pathlib import Path
 
 import zenoh
 
-from .access_control import SecurityConfig, router_cfg, write_credentials
-from .distributed import NODE_NAMES, node_kinds
-from .experiment import LINKS
-from .service import run_campaign
-from .zenoh_config import SessionOptions, free_tcp_port, zenoh_config
-from .zenoh_runtime import Coordinator, LoopKeys
+from jitterloop.services.access_control import SecurityConfig, router_cfg, write_credentials
+from jitterloop.services.distributed import NODE_NAMES, node_kinds
+from jitterloop.services.experiment import LINKS
+from jitterloop.services.service import run_campaign
+from jitterloop.services.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
+from jitterloop.services.zenoh_runtime import Coordinator, LoopKeys
 
 __all__ = ["StackResult", "write_service_config", "run_stack", "run_stacks"]
 
@@ -72,7 +72,7 @@ def _priority(name: str):
 def _spawn(name: str, config: Path, log: Path) -> subprocess.Popen:
     env = dict(os.environ)
     env.setdefault("CI", "1")  # keeps Rerun's analytics off in the children
-    cmd = [sys.executable, "-m", "services.cli", "service", name, "--config", str(config)]
+    cmd = [sys.executable, "-m", "jitterloop.services.cli", "service", name, "--config", str(config)]
     fh = log.open("ab")
     return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=os.getcwd(),
                             preexec_fn=_priority(name))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.frame import CanFrame
+from jitterloop.protocol.frame import CanFrame
 
 __all__ = ["Sample", "Command", "Read", "Output", "Applied", "BusFrame"]
 
@@ -62,7 +62,7 @@ class BusFrame:
 
     Attributes
     ----------
-    frame : protocol.frame.CanFrame
+    frame : jitterloop.protocol.frame.CanFrame
         What is on the wire (id, data).
     sender : str
         Node that queued it.

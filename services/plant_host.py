@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import warnings
 
-from plant.lti import LtiPlant
-from plant.simulator import PlantSimulator
+from jitterloop.plant.lti import LtiPlant
+from jitterloop.plant.simulator import PlantSimulator
 
-from .messages import Applied, Output, Read
-from .node import Send, Step
+from jitterloop.services.messages import Applied, Output, Read
+from jitterloop.services.node import Send, Step
 
 __all__ = ["PlantNode"]
 

@@ -20,7 +20,7 @@ MCAP file (the record; Foxglove opens it)
   back bit for bit. ``bytes`` become lowercase hex strings (and stay strings on
   reading). Non-finite floats, which JSON cannot hold, become the strings
   ``"NaN"``, ``"Infinity"``, ``"-Infinity"`` (the protobuf JSON mapping's
-  convention) and :func:`analysis.recording.read_recording` turns them back
+  convention) and :func:`jitterloop.analysis.recording.read_recording` turns them back
   into floats. numpy scalars and arrays are converted to Python values.
 * **Times**: ``log_time = publish_time = round(t * 1e9)``, the record's
   *simulated* time in nanoseconds (not Unix time: Foxglove shows the run from
@@ -44,7 +44,7 @@ A process crash (``kill -9``) loses only the open chunk: at most
 ``chunk_size`` bytes or ``chunk_span`` s of simulated time of telemetry, about
 15 samples of the second-order loop on a wall clock. Everything before it is
 on disk; the file then lacks its summary and footer, and
-:func:`analysis.recording.read_recording` reads it with a warning (it walks
+:func:`jitterloop.analysis.recording.read_recording` reads it with a warning (it walks
 the file sequentially, keeps every complete chunk whose CRC holds, and says
 where it stopped). A power cut may lose more (the writer ``fsync``s only when it closes a file, and
 not at all with ``durable=False``).

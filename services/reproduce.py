@@ -9,10 +9,10 @@ Transports:
 
 ``zenoh`` (default)
     the five nodes and the recorder run as separate processes talking over
-    Zenoh, under the virtual clock (:mod:`services.launcher`); metrics are
+    Zenoh, under the virtual clock (:mod:`jitterloop.services.launcher`); metrics are
     read back from the recorder's files;
 ``inproc``
-    every node in one process (:mod:`services.inproc`), in worker processes;
+    every node in one process (:mod:`jitterloop.services.inproc`), in worker processes;
     the same telemetry goes through the same recording writer.
 
 Both give the same numbers (the virtual clock is bit-identical to the
@@ -28,18 +28,18 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
-from analysis.metrics import run_metrics
-from analysis.paper import DELAYS
-from analysis.recording import read_recording, runlogs
-from analysis.runlog import runlog_from_telemetry
-from analysis.tables import format_tables, summarize
-from analysis.theory import expected_model2_params, zero_delay_params
-from plant.lti import preset
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.paper import DELAYS
+from jitterloop.analysis.recording import read_recording, runlogs
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.analysis.tables import format_tables, summarize
+from jitterloop.analysis.theory import expected_model2_params, zero_delay_params
+from jitterloop.plant.lti import preset
 
-from .experiment import Scenario, build_loop, paper_scenarios
-from .inproc import InProcessRuntime
-from .recording import RecordingWriter
-from .service import recording_metadata, recording_name
+from jitterloop.services.experiment import Scenario, build_loop, paper_scenarios
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.recording import RecordingWriter
+from jitterloop.services.service import recording_metadata, recording_name
 
 __all__ = ["TRANSPORTS", "row_from_log", "run_row", "theory_block", "reproduce"]
 
@@ -129,7 +129,7 @@ def _reproduce_inproc(scenarios, out: Path, rec_dir: Path | None, jobs: int, bar
 
 
 def _reproduce_zenoh(scenarios, out: Path, rec_dir: Path, jobs: int, bar) -> list[dict]:
-    from .launcher import run_stacks
+    from jitterloop.services.launcher import run_stacks
 
     work = out / "services"
     done = run_stacks(scenarios, rec_dir, work, jobs=jobs, on_run=lambda i, sc, rec: bar.update())

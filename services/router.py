@@ -22,9 +22,9 @@ import threading
 
 import zenoh
 
-from .access_control import router_cfg
-from .service_config import ServiceConfig
-from .zenoh_config import SessionOptions, zenoh_config
+from jitterloop.services.access_control import router_cfg
+from jitterloop.services.service_config import ServiceConfig
+from jitterloop.services.zenoh_config import SessionOptions, zenoh_config
 
 __all__ = ["DEFAULT_LISTEN", "router_options", "run_router"]
 

@@ -50,7 +50,7 @@ same run, so they are run on the first seed only (:func:`study_scenarios`).
 
 Everything here runs on the in-process runtime; :func:`run_variant` is the
 one place a variant touches the loop (it rebuilds the bus and the controller
-node of :func:`services.experiment.build_nodes` with the variant's
+node of :func:`jitterloop.services.experiment.build_nodes` with the variant's
 configuration). It runs loops, so it lives in ``services`` (analysis never
 runs a loop).
 """
@@ -70,17 +70,17 @@ from tqdm import tqdm
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 
-from analysis.metrics import run_metrics
-from analysis.paper import PAPER_ISE, PAPER_PARAMS
-from analysis.runlog import runlog_from_telemetry
-from plant.delays import GAM_SHAPE, DelayProfile
-from protocol.codec import ACTUATION_IDS, SAMPLE_IDS
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.paper import PAPER_ISE, PAPER_PARAMS
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.plant.delays import GAM_SHAPE, DelayProfile
+from jitterloop.protocol.codec import ACTUATION_IDS, SAMPLE_IDS
 
-from .bus import CanBusNode
-from .controller import ControllerNode
-from .experiment import LINKS, Scenario, bus_config, build_nodes, shared_codec
-from .inproc import InProcessRuntime
-from .wiring import Wiring
+from jitterloop.services.bus import CanBusNode
+from jitterloop.services.controller import ControllerNode
+from jitterloop.services.experiment import LINKS, Scenario, bus_config, build_nodes, shared_codec
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.wiring import Wiring
 
 __all__ = [
     "Variant",
@@ -207,7 +207,7 @@ def variant_by_name(name: str) -> Variant:
 # -- what a variant changes ---------------------------------------------------
 
 def _gam_ppf(p, h: float, ref: float, scale: float) -> np.ndarray:
-    """``plant.delays``' ``gam`` construction with another gamma scale."""
+    """``jitterloop.plant.delays``' ``gam`` construction with another gamma scale."""
     f_hi = gammainc(GAM_SHAPE, (1.0 - ref / h) / scale)
     return h * (1.0 - scale * gammaincinv(GAM_SHAPE, f_hi * (1.0 - np.asarray(p, float))))
 
@@ -219,7 +219,7 @@ def _first_window_sample(scenario) -> int:
 def variant_delays(variant: Variant, scenario) -> np.ndarray:
     """The delays ``tau_0..tau_{n-1}`` a variant applies to one scenario.
 
-    From the same uniforms as :meth:`plant.delays.DelayProfile.sequence` (for
+    From the same uniforms as :meth:`jitterloop.plant.delays.DelayProfile.sequence` (for
     the baseline, identical to it): ``u ~ U(0, 1)`` from the seed, then the
     variant's quantile function, scale and start.
     """
@@ -244,7 +244,7 @@ def variant_delays(variant: Variant, scenario) -> np.ndarray:
 
 
 def variant_theta0(variant: Variant, structure) -> np.ndarray:
-    """The initial RLS estimate of a variant (baseline: :func:`services.controller.initial_guess`).
+    """The initial RLS estimate of a variant (baseline: :func:`jitterloop.services.controller.initial_guess`).
 
     ``guess_split`` spreads the unit static gain over all ``nb`` numerator
     terms, model 2's extra one included; for model 1 (``nb = n``) this is
@@ -260,9 +260,9 @@ def variant_theta0(variant: Variant, structure) -> np.ndarray:
 def run_variant(variant: Variant, scenario):
     """Run one scenario under a variant in process.
 
-    Returns ``(log, telemetry)``: the :class:`analysis.runlog.RunLog` and the
+    Returns ``(log, telemetry)``: the :class:`jitterloop.analysis.runlog.RunLog` and the
     raw ``(node, record)`` telemetry. The sensor, actuator and plant are
-    :func:`services.experiment.build_nodes`' own; the bus and the controller
+    :func:`jitterloop.services.experiment.build_nodes`' own; the bus and the controller
     are rebuilt with the variant's delays and configuration.
     """
 

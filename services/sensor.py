@@ -7,7 +7,7 @@ sent: it is dropped and counted (``drop`` telemetry, reason ``non_finite``),
 and the controller sees a missing sample.
 
 With SecOC on (``secoc``), M1 carries a truncated MAC over ``y`` and the
-full freshness value ``k`` (:mod:`protocol.secoc`).
+full freshness value ``k`` (:mod:`jitterloop.protocol.secoc`).
 
 A sensor started a period or more late (a restarted service on a wall
 clock: ``on_start`` at ``now >= t0 + h``) resumes at the next sampling instant instead of catching up on
@@ -20,11 +20,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from protocol.codec import SIGNAL_MAX, SIGNAL_MIN, Codec
-from protocol.secoc import SecOC
+from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, Codec
+from jitterloop.protocol.secoc import SecOC
 
-from .messages import BusFrame, Output, Read
-from .node import NO_STEP, Send, Step
+from jitterloop.services.messages import BusFrame, Output, Read
+from jitterloop.services.node import NO_STEP, Send, Step
 
 __all__ = ["SensorState", "SensorNode"]
 

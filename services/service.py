@@ -2,7 +2,7 @@
 
 ``router`` is the Zenoh router of a deployment (compose runs it from our own
 image); ``sensor``, ``bus``, ``controller``, ``actuator`` and ``plant`` host their
-node (:class:`services.zenoh_runtime.NodeHost`); ``recorder`` writes every
+node (:class:`jitterloop.services.zenoh_runtime.NodeHost`); ``recorder`` writes every
 run's telemetry to MCAP and Rerun as it arrives; ``coordinator`` runs the
 configured scenarios (granting virtual time, or starting and stopping a
 wall-clock run) and tells every service to exit at the end.
@@ -18,16 +18,16 @@ from pathlib import Path
 
 import zenoh
 
-from .access_control import configured_factory
-from .controller import ControllerConfig
-from .distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
-from .experiment import LINKS, Scenario
-from .recording import RecordingWriter
-from .router import run_router
-from .service_config import ServiceConfig
-from .wire import dumps, loads
-from .zenoh_config import zenoh_config
-from .zenoh_runtime import Coordinator, LoopKeys, NodeHost, wait_matching
+from jitterloop.services.access_control import configured_factory
+from jitterloop.services.controller import ControllerConfig
+from jitterloop.services.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
+from jitterloop.services.experiment import LINKS, Scenario
+from jitterloop.services.recording import RecordingWriter
+from jitterloop.services.router import run_router
+from jitterloop.services.service_config import ServiceConfig
+from jitterloop.services.wire import dumps, loads
+from jitterloop.services.zenoh_config import zenoh_config
+from jitterloop.services.zenoh_runtime import Coordinator, LoopKeys, NodeHost, wait_matching
 
 __all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata"]
 

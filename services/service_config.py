@@ -45,16 +45,16 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from plant.delays import DELAY_PROFILES
-from plant.lti import PRESETS
-from protocol.bit_timing import BitTiming
-from protocol.codec import LOOPS
-from protocol.keys import validate_prefix
-from protocol.secoc import load_key
+from jitterloop.plant.delays import DELAY_PROFILES
+from jitterloop.plant.lti import PRESETS
+from jitterloop.protocol.bit_timing import BitTiming
+from jitterloop.protocol.codec import LOOPS
+from jitterloop.protocol.keys import validate_prefix
+from jitterloop.protocol.secoc import load_key
 
-from .access_control import SecurityConfig, client_cfg, read_credentials
-from .experiment import Scenario
-from .zenoh_config import SessionOptions
+from jitterloop.services.access_control import SecurityConfig, client_cfg, read_credentials
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.zenoh_config import SessionOptions
 
 __all__ = ["ConfigError", "ServiceConfig", "load_service_config", "SERVICES"]
 

@@ -1,18 +1,18 @@
 """Several control loops on one CAN bus, with background traffic.
 
 :func:`build_shared_bus` wires one control loop per
-:class:`~services.experiment.Scenario` (sensor, controller, actuator and
-plant, as :func:`services.experiment.build_loop` does for one) around a
-single :class:`~services.bus.CanBusNode`. Each loop keeps its own frame ids
+:class:`~jitterloop.services.experiment.Scenario` (sensor, controller, actuator and
+plant, as :func:`jitterloop.services.experiment.build_loop` does for one) around a
+single :class:`~jitterloop.services.bus.CanBusNode`. Each loop keeps its own frame ids
 and so its own priorities (the DBC's ``L1_*`` and ``L2_*`` messages, chosen
 by ``Scenario.loop``), its node names carry the loop as a prefix
 (``l1_sensor``, ``l1_controller``, ``l1_actuator``, ``l1_plant``; the bus is
 ``bus``), and the bus injects each loop's delay profile on that loop's M2.
-Background frames (:class:`~services.bus.BackgroundSource`) compete with
+Background frames (:class:`~jitterloop.services.bus.BackgroundSource`) compete with
 the loops' frames, so the delay a loop experiences is its injected profile
 plus the MAC delay of arbitration and non-preemptive blocking.
 
-Priorities on the shared bus, highest first (ids from ``protocol.codec``):
+Priorities on the shared bus, highest first (ids from ``jitterloop.protocol.codec``):
 BG_Fast 0x080, L1_M2 0x108, L1_M1 0x110, L2_M2 0x118, L2_M1 0x120,
 BG_Status 0x200, BG_Sporadic 0x300. The sporadic source has the lowest
 priority, so it only ever blocks a loop frame for at most one frame time
@@ -28,7 +28,7 @@ MAC-induced jitter is real, not a rare coincidence.
 
 :func:`run_shared_bus` runs the wiring in process up to the end of the
 longest loop (background traffic never stops by itself) and returns a
-:class:`SharedBusRun`: one :class:`~analysis.runlog.RunLog` per loop, built
+:class:`SharedBusRun`: one :class:`~jitterloop.analysis.runlog.RunLog` per loop, built
 from the telemetry of that loop's nodes only, and the bus's own records.
 
 What it omits: the loops share nothing but the bus (no common clock
@@ -37,7 +37,7 @@ favour of the one ``bitrate`` of the shared bus.
 
 Examples
 --------
->>> from services.experiment import Scenario
+>>> from jitterloop.services.experiment import Scenario
 >>> wiring = build_shared_bus([Scenario("first", "ref", 1, loop="l1"),
 ...                            Scenario("second", "ref", 1, loop="l2")])
 >>> sorted(wiring.nodes)[:5]
@@ -52,17 +52,17 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
-from analysis.runlog import RunLog, runlog_from_telemetry
-from protocol.codec import ACTUATION_IDS, LOOPS, SAMPLE_IDS
+from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
+from jitterloop.protocol.codec import ACTUATION_IDS, LOOPS, SAMPLE_IDS
 
-from .actuator import ActuatorNode
-from .bus import BackgroundSource, BusConfig, CanBusNode
-from .controller import ControllerNode
-from .experiment import BITRATE, Scenario, shared_codec
-from .inproc import InProcessRuntime
-from .plant_host import PlantNode
-from .sensor import SensorNode
-from .wiring import Wiring
+from jitterloop.services.actuator import ActuatorNode
+from jitterloop.services.bus import BackgroundSource, BusConfig, CanBusNode
+from jitterloop.services.controller import ControllerNode
+from jitterloop.services.experiment import BITRATE, Scenario, shared_codec
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.plant_host import PlantNode
+from jitterloop.services.sensor import SensorNode
+from jitterloop.services.wiring import Wiring
 
 __all__ = [
     "DEFAULT_BACKGROUND",
@@ -106,7 +106,7 @@ def node_name(loop: str, role: str) -> str:
 
 
 def loop_links(loop: str) -> tuple[str, ...]:
-    """The links of one loop around the shared bus (as :data:`services.experiment.LINKS`).
+    """The links of one loop around the shared bus (as :data:`jitterloop.services.experiment.LINKS`).
 
     Examples
     --------
@@ -223,7 +223,7 @@ def build_shared_bus(
     SharedBusError
         If there is no scenario, a loop is unknown or two scenarios use
         the same loop.
-    services.wiring.WiringError
+    jitterloop.services.wiring.WiringError
         If the wiring fails its checks.
     """
     config = shared_bus_config(scenarios, background, bit_error_rate, bitrate, seed)

@@ -24,9 +24,9 @@ from __future__ import annotations
 import json
 import math
 
-from protocol.frame import CanFrame
+from jitterloop.protocol.frame import CanFrame
 
-from .messages import Applied, BusFrame, Output, Read
+from jitterloop.services.messages import Applied, BusFrame, Output, Read
 
 __all__ = ["WireError", "encode_message", "decode_message", "dumps", "loads"]
 

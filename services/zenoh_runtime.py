@@ -19,11 +19,11 @@ masters do): the coordinator grants ``(T, r)`` - an instant and a round - to
 the nodes that have work in it, with the number of messages each must have
 received first. A granted node waits for exactly that many messages stamped
 ``(T, r)``, runs its due timer and then its messages in the order of
-:mod:`services.inproc` (sender priority, sender, sender's counter), publishes
+:mod:`jitterloop.services.inproc` (sender priority, sender, sender's counter), publishes
 what it sends stamped ``(T, r + 1)`` and reports how many messages it sent
 per port and its next wake-up. Messages sent in a round are counted before
 the next round is granted, so causality holds and there are no sleeps; the
-result is bit-identical to :class:`services.inproc.InProcessRuntime`.
+result is bit-identical to :class:`jitterloop.services.inproc.InProcessRuntime`.
 
 **Wall clock**: the coordinator publishes a start epoch; every node runs the
 same callbacks on its own monotonic timer (simulated time = elapsed wall time
@@ -45,11 +45,11 @@ import time
 import uuid
 from dataclasses import dataclass
 
-from protocol.keys import validate_prefix
+from jitterloop.protocol.keys import validate_prefix
 
-from .node import PRIORITY, state_digest
-from .wire import WireError, decode_message, dumps, encode_message, loads
-from .wiring import Link
+from jitterloop.services.node import PRIORITY, state_digest
+from jitterloop.services.wire import WireError, decode_message, dumps, encode_message, loads
+from jitterloop.services.wiring import Link
 
 __all__ = ["LoopKeys", "NodeHost", "Coordinator", "TelemetryCollector", "RuntimeTimeout", "wait_matching"]
 

@@ -40,13 +40,24 @@ def test_ci_runs_the_readme_test_line_verbatim_and_fails_on_no_tests():
 
 
 def _imports(path: Path):
+    """The top-level jitterloop layer of every import in a file (``plant`` for ``jitterloop.plant.lti``)."""
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
+        names = []
         if isinstance(node, ast.Import):
-            for a in node.names:
-                yield a.name.split(".")[0]
+            names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            yield node.module.split(".")[0]
+            names = [node.module] if node.module != "jitterloop" else [f"jitterloop.{a.name}" for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level:
+            yield "<relative>"
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "jitterloop":
+                yield parts[1] if len(parts) > 1 else "jitterloop"
+            elif parts[0] in ALLOWED:
+                yield "<bare " + parts[0] + ">"
+            else:
+                yield parts[0]
 
 
 @pytest.mark.parametrize("package", sorted(ALLOWED))
@@ -54,20 +65,22 @@ def test_layers_import_down_only(package):
     ours = set(ALLOWED)
     for path in (ROOT / package).rglob("*.py"):
         for mod in _imports(path):
+            where = path.relative_to(ROOT)
+            assert not mod.startswith("<"), f"{where}: {mod} import (write jitterloop.{package}...)"
             if mod in ours:
-                assert mod == package or mod in ALLOWED[package], f"{path.relative_to(ROOT)} imports {mod}"
+                assert mod == package or mod in ALLOWED[package], f"{where} imports {mod}"
             if package != "services":
-                assert mod != "zenoh", f"{path.relative_to(ROOT)} imports zenoh"
+                assert mod != "zenoh", f"{where} imports zenoh"
 
 
 def test_every_command_has_help():
-    out = subprocess.run([sys.executable, "-m", "services.cli", "--help"], capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", "--help"], capture_output=True, text=True,
                          cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
     commands = re.findall(r"^    ([a-z][a-z-]+)", out.stdout, flags=re.M)
     assert {"reproduce", "service", "bench", "report", "analyze", "view", "sweep", "diagnose"} <= set(commands)
     for cmd in commands:
-        r = subprocess.run([sys.executable, "-m", "services.cli", cmd, "--help"], capture_output=True, text=True,
+        r = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", cmd, "--help"], capture_output=True, text=True,
                            cwd=ROOT, timeout=120)
         assert r.returncode == 0 and "usage: jitterloop " + cmd in r.stdout, (cmd, r.stderr)
 
@@ -75,7 +88,7 @@ def test_every_command_has_help():
 def test_unknown_plant_in_a_service_config_is_one_clear_line(tmp_path):
     cfg = tmp_path / "bad.toml"
     cfg.write_text('[run]\nscenarios = [ { plant = "third", delay = "ref", model = 1 } ]\n')
-    r = subprocess.run([sys.executable, "-m", "services.cli", "service", "coordinator", "--config", str(cfg)],
+    r = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", "service", "coordinator", "--config", str(cfg)],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 2
     assert "run.scenarios[0].plant" in r.stderr and str(cfg) in r.stderr and "Traceback" not in r.stderr
@@ -87,7 +100,7 @@ def test_every_module_declares_and_documents_its_public_surface():
     import pkgutil
 
     problems = []
-    for pkg in ALLOWED:
+    for pkg in ("jitterloop." + name for name in ALLOWED):
         package = importlib.import_module(pkg)
         for info in pkgutil.walk_packages(package.__path__, pkg + "."):
             mod = importlib.import_module(info.name)
@@ -107,6 +120,78 @@ def test_every_module_declares_and_documents_its_public_surface():
 
 def test_plant_protocol_and_analysis_import_without_zenoh():
     code = ("import sys; sys.modules['zenoh'] = None\n"
-            "import plant, protocol, analysis.recording, analysis.report, analysis.diagnose\n")
+            "import jitterloop.plant, jitterloop.protocol, jitterloop.analysis.recording, jitterloop.analysis.report, jitterloop.analysis.diagnose\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def _package_dirs():
+    """Every folder of ours with an ``__init__.py``, as its installed dotted name."""
+    names = ["jitterloop"]
+    for layer in ALLOWED:
+        for init in sorted((ROOT / layer).rglob("__init__.py")):
+            names.append("jitterloop." + ".".join(init.parent.relative_to(ROOT).parts))
+    return sorted(names)
+
+
+def test_pyproject_lists_every_package_under_the_one_name():
+    import tomllib
+
+    conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert conf["package-dir"] == {"jitterloop": "."}
+    assert sorted(conf["packages"]) == _package_dirs()
+
+
+def test_a_built_wheel_installs_one_top_level_name(tmp_path):
+    """Build the wheel, install it into a fresh venv (dependencies from this
+    environment) and import it from an unrelated folder."""
+    import sysconfig
+    import venv
+    import zipfile
+
+    wheels = tmp_path / "wheels"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(wheels),
+                        str(ROOT)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (wheel,) = wheels.glob("jitterloop-*.whl")
+    tops = {name.split("/")[0] for name in zipfile.ZipFile(wheel).namelist()}
+    assert {t for t in tops if not t.endswith(".dist-info")} == {"jitterloop"}, tops
+    env = tmp_path / "venv"
+    venv.EnvBuilder(system_site_packages=True, with_pip=False).create(env)
+    py = env / "bin" / "python"
+    purelib = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    assert purelib != sysconfig.get_paths()["purelib"]
+    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-index",
+                        str(wheel)], capture_output=True, text=True, timeout=600)
+    if r.returncode != 0 and "no such option: --python" in r.stderr:  # pip < 22.3
+        r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "--target", purelib,
+                            str(wheel)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    installed = {p.name for p in Path(purelib).iterdir() if not p.name.endswith(".dist-info")}
+    assert installed == {"jitterloop"}, installed
+    code = ("import jitterloop, jitterloop.plant.lti, jitterloop.protocol.codec, jitterloop.services.cli; "
+            "print(jitterloop.__version__, jitterloop.__file__)")
+    r = subprocess.run([str(py), "-I", "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 0, r.stderr
+    version, where = r.stdout.split()
+    assert where.startswith(purelib) and version == _project_version()
+    r = subprocess.run([str(py), "-I", "-m", "jitterloop", "--version"], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == f"jitterloop {version}", (r.stdout, r.stderr)
+    # the DBC travels with the wheel
+    r = subprocess.run([str(py), "-I", "-c", "from jitterloop.protocol.codec import Codec; Codec()"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def _project_version():
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+
+
+def test_version_flag():
+    r = subprocess.run([sys.executable, "-m", "jitterloop", "--version"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == f"jitterloop {_project_version()}", (r.stdout, r.stderr)

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.effects import DeadZone, simulate_sampled
-from plant.lti import LtiPlant
+from jitterloop.plant.effects import DeadZone, simulate_sampled
+from jitterloop.plant.lti import LtiPlant
 
-from .core import diagnose
-from .data import NominalModel, load_csv
+from jitterloop.analysis.diagnose.core import diagnose
+from jitterloop.analysis.diagnose.data import NominalModel, load_csv
 
 __all__ = ["bench_diagnose"]
 

@@ -20,7 +20,7 @@ structure the simulation error cannot see:
 - ``variable_delay``: its mean model is model 2's fractional dead-time
   ``tau_mean < h`` (eq. 8-11), fitted like a dead time; what tells it from a
   constant dead time is the heteroscedasticity test (see
-  :mod:`analysis.diagnose.select`).
+  :mod:`jitterloop.analysis.diagnose.select`).
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 from scipy.signal import lfilter
 
-from plant.discretize import delayed_arx_polynomials, discretize
-from plant.effects import (
+from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
+from jitterloop.plant.effects import (
     ActuatorLag,
     Backlash,
     CoulombFriction,
@@ -50,8 +50,8 @@ from plant.effects import (
     sampled_response,
 )
 
-from .residual import lattice_step
-from .simulation import Segment, predict
+from jitterloop.analysis.diagnose.residual import lattice_step
+from jitterloop.analysis.diagnose.simulation import Segment, predict
 
 __all__ = ["Fitted", "CANDIDATES", "fit_candidate", "predict_candidate", "decode_losses", "loss_posteriors",
            "loss_rate_ml", "LossPosterior", "refit_loss_rate"]

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from plant.effects import EffectStepper, make_effect, simulate_sampled
-from plant.lti import LtiPlant
+from jitterloop.plant.effects import EffectStepper, make_effect, simulate_sampled
+from jitterloop.plant.lti import LtiPlant
 
-from .data import Dataset, NominalModel, dataset_from_arrays
-from .simulation import fit_percent
+from jitterloop.analysis.diagnose.data import Dataset, NominalModel, dataset_from_arrays
+from jitterloop.analysis.diagnose.simulation import fit_percent
 
 __all__ = ["PLANTS", "CASE_EFFECTS", "Case", "generate_case", "make_cases", "write_case"]
 
@@ -204,7 +204,7 @@ def generate_case(effect: str, plant: str = "first", loop: str = "open", seed: i
     u, y = _run(p, h, effects, loop, u_open, ref, gains, noise, sim_seed)
     t = h * np.arange(n_samples)
     data = dataset_from_arrays(t, u, y, None if loop == "open" else ref, source=f"case {effect}-{plant}-{loop}-{seed}")
-    from .simulation import Segment, predict
+    from jitterloop.analysis.diagnose.simulation import Segment, predict
 
     nominal_fit = fit_percent(y, predict(Segment(p, h, u, y)))
     name = f"{effect}-{plant}-{loop}-s{seed}"

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.discretize import delayed_arx_polynomials, discretize
-from plant.effects import DeadTime, VOCABULARY
+from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
+from jitterloop.plant.effects import DeadTime, VOCABULARY
 
-from .candidates import CANDIDATES, fit_candidate, predict_candidate, refit_loss_rate
-from .data import Dataset, NominalModel
-from .explain import explain
-from .residual import (
+from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, predict_candidate, refit_loss_rate
+from jitterloop.analysis.diagnose.data import Dataset, NominalModel
+from jitterloop.analysis.diagnose.explain import explain
+from jitterloop.analysis.diagnose.residual import (
     effective_samples,
     energy_windows,
     heteroscedasticity,
@@ -37,9 +37,9 @@ from .residual import (
     resid_test,
     signal_correlations,
 )
-from .result import CandidateResult, Diagnosis, Evidence
-from .select import HETERO_P, MIN_GAIN, TIE, rank, score
-from .simulation import Segment, fit_percent, predict
+from jitterloop.analysis.diagnose.result import CandidateResult, Diagnosis, Evidence
+from jitterloop.analysis.diagnose.select import HETERO_P, MIN_GAIN, TIE, rank, score
+from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
 
 __all__ = ["diagnose", "MAX_FIT", "DEFAULT_CANDIDATES"]
 

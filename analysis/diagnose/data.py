@@ -1,7 +1,7 @@
 """Input of a diagnosis: the recorded data and the nominal model.
 
 ``DATA`` is a CSV with a header row (columns ``t``, ``u``, ``y``, optionally
-``r``; other names mapped by the caller) or a project recording (``.mcap``, read with :mod:`analysis.recording`).
+``r``; other names mapped by the caller) or a project recording (``.mcap``, read with :mod:`jitterloop.analysis.recording`).
 ``MODEL.toml`` holds the nominal continuous-time plant::
 
     [plant]
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.recording import RecordingError, runlogs
-from plant.lti import LtiPlant, PlantError
+from jitterloop.analysis.recording import RecordingError, runlogs
+from jitterloop.plant.lti import LtiPlant, PlantError
 
 __all__ = ["DataError", "Dataset", "NominalModel", "load_data", "load_csv", "load_mcap", "load_model", "dataset_from_arrays"]
 
@@ -165,7 +165,7 @@ def load_data(path, time: str = "t", input: str = "u", output: str = "y") -> Dat
 def load_mcap(path) -> Dataset:
     """A project recording: the controller's per-sample ``u``, ``y``, ``r`` at ``k h``.
 
-    Uses :func:`analysis.recording.runlogs` (metadata ``h`` required). Time
+    Uses :func:`jitterloop.analysis.recording.runlogs` (metadata ``h`` required). Time
     is the nominal sampling instant ``k h``, as a logger that stamps sample
     numbers writes it: on a wall clock the recorded ``t_sample`` carries the
     real sampling jitter, which then stays in the data as unmodelled timing.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .result import Diagnosis
+from jitterloop.analysis.diagnose.result import Diagnosis
 
 __all__ = ["plot_diagnosis"]
 

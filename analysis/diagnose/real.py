@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from plant.lti import LtiPlant
+from jitterloop.plant.lti import LtiPlant
 
-from .data import Dataset, NominalModel, load_csv
-from .simulation import Segment, fit_percent, predict
+from jitterloop.analysis.diagnose.data import Dataset, NominalModel, load_csv
+from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
 
 __all__ = ["RealDataset", "REAL_DATASETS", "REAL_ROOT", "fit_output_error", "real_nominal"]
 

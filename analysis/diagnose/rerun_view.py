@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .result import Diagnosis
+from jitterloop.analysis.diagnose.result import Diagnosis
 
 __all__ = ["write_rrd"]
 

@@ -236,7 +236,7 @@ def heteroscedasticity(e, du, lags, ma_order: int | None = None) -> float:
     Parameters
     ----------
     e : ndarray
-        The residual to test: :func:`analysis.diagnose.diagnose` passes the
+        The residual to test: :func:`jitterloop.analysis.diagnose.diagnose` passes the
         plain output-error residual of the mean-delay model with
         ``ma_order=0`` (white under white measurement noise); innovations
         ``A(q) r`` need the default MA whitening.

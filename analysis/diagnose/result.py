@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .residual import ResidTest
+from jitterloop.analysis.diagnose.residual import ResidTest
 
 __all__ = ["CandidateResult", "Evidence", "Diagnosis", "JSON_KEYS"]
 
@@ -100,7 +100,7 @@ class Diagnosis:
     Attributes mirror ``OUT.json`` (see :data:`JSON_KEYS`), plus the series
     for plots and the evidence. ``effects`` is the augmented model's effect
     list (with the nominal input delay), ready for
-    :func:`plant.effects.simulate`.
+    :func:`jitterloop.plant.effects.simulate`.
     """
 
     mismatch: bool

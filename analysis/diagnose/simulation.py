@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from plant.effects import (
+from jitterloop.plant.effects import (
     DeadTime,
     SensorOffset,
     apply_outputs,
@@ -25,9 +25,9 @@ from plant.effects import (
     simulate,
     split_stages,
 )
-from plant.effects.output_saturation import OutputSaturation
-from plant.discretize import discretize
-from plant.lti import LtiPlant
+from jitterloop.plant.effects.output_saturation import OutputSaturation
+from jitterloop.plant.discretize import discretize
+from jitterloop.plant.lti import LtiPlant
 
 __all__ = ["fit_percent", "Segment", "predict"]
 

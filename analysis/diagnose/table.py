@@ -1,6 +1,6 @@
 """The per-effect table on the generator's own cases (for docs/diagnosis.md).
 
-``python -m analysis.diagnose.table [SEEDS]`` prints a Markdown table: per
+``python -m jitterloop.analysis.diagnose.table [SEEDS]`` prints a Markdown table: per
 effect, the share named correctly, the median relative error of the main
 parameter (named cases only), the median held-out fit before and after.
 """
@@ -11,10 +11,10 @@ import sys
 
 import numpy as np
 
-from plant.effects import effect_class
+from jitterloop.plant.effects import effect_class
 
-from .cases import CASE_EFFECTS, PLANTS, generate_case
-from .core import diagnose
+from jitterloop.analysis.diagnose.cases import CASE_EFFECTS, PLANTS, generate_case
+from jitterloop.analysis.diagnose.core import diagnose
 
 __all__ = ["case_rows", "effect_table"]
 

@@ -1,25 +1,25 @@
 """Non-ideal effects: one module per effect, a registry by name, a simulator.
 
 The same value types serve the plant simulator, the bus and the mismatch
-diagnosis (:mod:`analysis.diagnose`). See :mod:`plant.effects.base` for the
+diagnosis (:mod:`jitterloop.analysis.diagnose`). See :mod:`jitterloop.plant.effects.base` for the
 interface (stages ``schedule``, ``input``, ``plant``, ``force``, ``output``).
 """
 
-from .actuator_lag import ActuatorLag
-from .backlash import Backlash
-from .base import STAGES, Effect, EffectError
-from .coulomb_friction import STUCK, CoulombFriction
-from .dead_time import DeadTime
-from .dead_zone import DeadZone
-from .gain_mismatch import GainMismatch
-from .output_nonlinearity import StaticOutputNonlinearity
-from .output_saturation import OutputSaturation
-from .packet_loss import PacketLoss, hold_lost
-from .quantization import Quantization
-from .registry import EFFECTS, VOCABULARY, effect_class, make_effect
-from .saturation import Saturation
-from .sensor_offset import SensorOffset
-from .simulate import (
+from jitterloop.plant.effects.actuator_lag import ActuatorLag
+from jitterloop.plant.effects.backlash import Backlash
+from jitterloop.plant.effects.base import STAGES, Effect, EffectError
+from jitterloop.plant.effects.coulomb_friction import STUCK, CoulombFriction
+from jitterloop.plant.effects.dead_time import DeadTime
+from jitterloop.plant.effects.dead_zone import DeadZone
+from jitterloop.plant.effects.gain_mismatch import GainMismatch
+from jitterloop.plant.effects.output_nonlinearity import StaticOutputNonlinearity
+from jitterloop.plant.effects.output_saturation import OutputSaturation
+from jitterloop.plant.effects.packet_loss import PacketLoss, hold_lost
+from jitterloop.plant.effects.quantization import Quantization
+from jitterloop.plant.effects.registry import EFFECTS, VOCABULARY, effect_class, make_effect
+from jitterloop.plant.effects.saturation import Saturation
+from jitterloop.plant.effects.sensor_offset import SensorOffset
+from jitterloop.plant.effects.simulate import (
     EffectRun,
     EffectStepper,
     SampledResponse,
@@ -31,7 +31,7 @@ from .simulate import (
     simulate_sampled,
     split_stages,
 )
-from .variable_delay import VariableDelay
+from jitterloop.plant.effects.variable_delay import VariableDelay
 
 __all__ = [
     "Effect", "EffectError", "STAGES",

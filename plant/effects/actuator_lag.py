@@ -14,8 +14,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..lti import LtiPlant
-from .base import Effect, check_range
+from jitterloop.plant.lti import LtiPlant
+from jitterloop.plant.effects.base import Effect, check_range
 
 __all__ = ["ActuatorLag"]
 
@@ -31,7 +31,7 @@ class ActuatorLag(Effect):
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> ActuatorLag(2.0).augment(plant_from_tf([1.0], [1.0, 1.0])).den
     (1.0, 1.5, 0.5)
     """

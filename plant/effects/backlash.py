@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, check_range
+from jitterloop.plant.effects.base import Effect, check_range
 
 __all__ = ["Backlash"]
 

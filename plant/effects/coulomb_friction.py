@@ -15,7 +15,7 @@ Method (exact event-driven hybrid integration): between input events the
 input is constant and, in each mode, the flow is linear time-invariant:
 
 - slipping with ``s = sign(v)``: ``dx/dt = A x + B (u - fc s)``, propagated
-  with the matrix exponentials of :func:`plant.discretize.zoh_step`;
+  with the matrix exponentials of :func:`jitterloop.plant.discretize.zoh_step`;
 - sticking: ``dx/dt = (I - B c_v / c_v B) A x`` (the friction that keeps
   ``dv/dt = 0``), propagated with its own matrix exponential.
 
@@ -39,9 +39,9 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from ..discretize import zoh_step
-from ..lti import LtiPlant
-from .base import Effect, EffectError, check_range
+from jitterloop.plant.discretize import zoh_step
+from jitterloop.plant.lti import LtiPlant
+from jitterloop.plant.effects.base import Effect, EffectError, check_range
 
 __all__ = ["CoulombFriction", "STUCK"]
 
@@ -120,7 +120,7 @@ class CoulombFriction(Effect):
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
+    >>> from jitterloop.plant.lti import plant_from_tf
     >>> p = plant_from_tf([1.0], [1.0, 1.0])
     >>> x, mode = CoulombFriction(0.5).flow(p, np.zeros(1), STUCK, 0.4, 1.0)
     >>> float(x[0]), mode          # 0.4 < fc: it stays stuck

@@ -3,7 +3,7 @@
 What it models: a constant transport or computing delay, fractional or
 longer than the sampling period (eq. 8-11 with ``d`` whole samples plus a
 fraction). What it omits: delay variation (see
-:mod:`plant.effects.variable_delay`) and reordering.
+:mod:`jitterloop.plant.effects.variable_delay`) and reordering.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, check_range
+from jitterloop.plant.effects.base import Effect, check_range
 
 __all__ = ["DeadTime"]
 

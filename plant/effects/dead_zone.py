@@ -3,7 +3,7 @@
 What it models: ``applied = 0`` if ``|u| < width``, else ``u - sign(u) width``
 (the issue's convention: ``width`` is the half-width of the dead band, a
 continuous map). What it omits: asymmetric bands, hysteresis (see
-:mod:`plant.effects.backlash`) and a dead band centred away from zero.
+:mod:`jitterloop.plant.effects.backlash`) and a dead band centred away from zero.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, check_range
+from jitterloop.plant.effects.base import Effect, check_range
 
 __all__ = ["DeadZone"]
 

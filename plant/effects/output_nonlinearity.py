@@ -14,7 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, check_finite
+from jitterloop.plant.effects.base import Effect, check_finite
 
 __all__ = ["StaticOutputNonlinearity"]
 

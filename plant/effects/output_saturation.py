@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, EffectError
+from jitterloop.plant.effects.base import Effect, EffectError
 
 __all__ = ["OutputSaturation"]
 

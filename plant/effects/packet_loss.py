@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, EffectError, check_range
+from jitterloop.plant.effects.base import Effect, EffectError, check_range
 
 __all__ = ["PacketLoss", "hold_lost"]
 

@@ -3,7 +3,7 @@
 What it models: a uniform mid-tread quantiser (an ADC or a fixed-point
 sensor reading), ``step * round(y / step)``, applied after measurement
 noise. What it omits: a finite range (see
-:mod:`plant.effects.output_saturation`), non-uniform codes, dither.
+:mod:`jitterloop.plant.effects.output_saturation`), non-uniform codes, dither.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, check_range
+from jitterloop.plant.effects.base import Effect, check_range
 
 __all__ = ["Quantization"]
 

@@ -1,25 +1,25 @@
 """The effect vocabulary: effect classes by name.
 
 An unknown name, or a parameter an effect does not have, raises
-:class:`~plant.effects.base.EffectError` listing the valid ones.
+:class:`~jitterloop.plant.effects.base.EffectError` listing the valid ones.
 """
 
 from __future__ import annotations
 
-from .actuator_lag import ActuatorLag
-from .backlash import Backlash
-from .base import Effect, EffectError
-from .coulomb_friction import CoulombFriction
-from .dead_time import DeadTime
-from .dead_zone import DeadZone
-from .gain_mismatch import GainMismatch
-from .output_nonlinearity import StaticOutputNonlinearity
-from .output_saturation import OutputSaturation
-from .packet_loss import PacketLoss
-from .quantization import Quantization
-from .saturation import Saturation
-from .sensor_offset import SensorOffset
-from .variable_delay import VariableDelay
+from jitterloop.plant.effects.actuator_lag import ActuatorLag
+from jitterloop.plant.effects.backlash import Backlash
+from jitterloop.plant.effects.base import Effect, EffectError
+from jitterloop.plant.effects.coulomb_friction import CoulombFriction
+from jitterloop.plant.effects.dead_time import DeadTime
+from jitterloop.plant.effects.dead_zone import DeadZone
+from jitterloop.plant.effects.gain_mismatch import GainMismatch
+from jitterloop.plant.effects.output_nonlinearity import StaticOutputNonlinearity
+from jitterloop.plant.effects.output_saturation import OutputSaturation
+from jitterloop.plant.effects.packet_loss import PacketLoss
+from jitterloop.plant.effects.quantization import Quantization
+from jitterloop.plant.effects.saturation import Saturation
+from jitterloop.plant.effects.sensor_offset import SensorOffset
+from jitterloop.plant.effects.variable_delay import VariableDelay
 
 __all__ = ["EFFECTS", "VOCABULARY", "make_effect", "effect_class"]
 

@@ -13,7 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, EffectError, check_finite
+from jitterloop.plant.effects.base import Effect, EffectError, check_finite
 
 __all__ = ["Saturation"]
 

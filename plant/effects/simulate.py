@@ -4,7 +4,7 @@ Two routes, one result:
 
 :func:`simulate`
     The general route, exact and event-driven like
-    :class:`plant.simulator.PlantSimulator`: commands computed at ``kh`` pass
+    :class:`jitterloop.plant.simulator.PlantSimulator`: commands computed at ``kh`` pass
     through the schedule effects (delays, losses) to actuation events, through
     the input effects to applied values, into the plant augmented by the
     plant-stage effects; between events the state moves by matrix
@@ -26,12 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from ..discretize import delayed_arx_polynomials, discretize, zoh_step
-from ..lti import LtiPlant
-from .base import STAGES, Effect, EffectError
-from .coulomb_friction import STUCK
-from .dead_time import DeadTime
-from .packet_loss import PacketLoss, hold_lost
+from jitterloop.plant.discretize import delayed_arx_polynomials, discretize, zoh_step
+from jitterloop.plant.lti import LtiPlant
+from jitterloop.plant.effects.base import STAGES, Effect, EffectError
+from jitterloop.plant.effects.coulomb_friction import STUCK
+from jitterloop.plant.effects.dead_time import DeadTime
+from jitterloop.plant.effects.packet_loss import PacketLoss, hold_lost
 
 __all__ = [
     "EffectRun",
@@ -209,7 +209,7 @@ def simulate(
     u : array_like
         The commands.
     effects : sequence of Effect
-        Any of :data:`plant.effects.EFFECTS`; stages run schedule, input,
+        Any of :data:`jitterloop.plant.effects.EFFECTS`; stages run schedule, input,
         plant, force, output.
     x0 : array_like, optional
         Initial state of the augmented plant (default at rest).
@@ -222,8 +222,8 @@ def simulate(
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
-    >>> from plant.effects import Saturation
+    >>> from jitterloop.plant.lti import plant_from_tf
+    >>> from jitterloop.plant.effects import Saturation
     >>> run = simulate(plant_from_tf([1.0], [1.0, 1.0]), 1.0, [2.0, 2.0, 2.0], [Saturation(-1, 1)])
     >>> np.round(run.y, 4).tolist()
     [0.0, 0.6321, 0.8647]
@@ -352,8 +352,8 @@ def simulate_sampled(plant: LtiPlant, h: float, u, effects=(), x0=None, noise=No
 
     Examples
     --------
-    >>> from plant.lti import plant_from_tf
-    >>> from plant.effects import DeadTime
+    >>> from jitterloop.plant.lti import plant_from_tf
+    >>> from jitterloop.plant.effects import DeadTime
     >>> y = simulate_sampled(plant_from_tf([1.0], [1.0, 1.0]), 1.0, [1.0, 1.0, 1.0], [DeadTime(0.5)])
     >>> round(float(y[2]), 6)   # 1 - e^-1.5
     0.77687

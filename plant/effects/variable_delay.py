@@ -8,7 +8,7 @@ inside ``[0, h)`` (the default spread is the widest such interval, so
 overtake each other. Its mean effect is model 2's fractional dead-time,
 eq. (8)-(11) with ``tau = tau_mean`` (:meth:`mean_model`). What it omits:
 delay correlation between samples and delays of ``h`` or more (a lost or
-late message is :mod:`plant.effects.packet_loss`).
+late message is :mod:`jitterloop.plant.effects.packet_loss`).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .base import Effect, EffectError, check_range
-from .dead_time import DeadTime
+from jitterloop.plant.effects.base import Effect, EffectError, check_range
+from jitterloop.plant.effects.dead_time import DeadTime
 
 __all__ = ["VariableDelay"]
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from analysis.convergence import (
+from jitterloop.analysis.convergence import (
     Convergence,
     ParamSpread,
     convergence,
@@ -13,10 +13,10 @@ from analysis.convergence import (
     settling_index,
     theory_params,
 )
-from analysis.runlog import RunLog
-from analysis.theory import expected_model2_params, zero_delay_params
-from plant.lti import preset
-from services.experiment import Scenario, run_inproc
+from jitterloop.analysis.runlog import RunLog
+from jitterloop.analysis.theory import expected_model2_params, zero_delay_params
+from jitterloop.plant.lti import preset
+from jitterloop.services.experiment import Scenario, run_inproc
 
 
 def _brute_settle(x, ref, rtol, atol):

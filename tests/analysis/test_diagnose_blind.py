@@ -18,12 +18,12 @@ an open-loop case the drawn probability itself is not recoverable to 20 %
 import numpy as np
 import pytest
 
-import plant.effects.packet_loss as packet_loss_module
-from plant.effects import hold_lost
+import jitterloop.plant.effects.packet_loss as packet_loss_module
+from jitterloop.plant.effects import hold_lost
 
-from analysis.diagnose import diagnose
-from analysis.diagnose.cases import generate_case
-from plant.effects import effect_class
+from jitterloop.analysis.diagnose import diagnose
+from jitterloop.analysis.diagnose.cases import generate_case
+from jitterloop.plant.effects import effect_class
 
 CASES = [
     ("variable_delay", "first", "closed"),

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.diagnose import JSON_KEYS, fit_percent
-from analysis.diagnose.cases import generate_case, write_case
-from services.cli import main
+from jitterloop.analysis.diagnose import JSON_KEYS, fit_percent
+from jitterloop.analysis.diagnose.cases import generate_case, write_case
+from jitterloop.services.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -10,9 +10,9 @@ Zenoh recording of the same loop is the remaining step (docs/diagnosis.md).
 import numpy as np
 import pytest
 
-from analysis.diagnose import NominalModel, dataset_from_arrays, diagnose
-from plant.lti import preset
-from services.experiment import Scenario, run_inproc
+from jitterloop.analysis.diagnose import NominalModel, dataset_from_arrays, diagnose
+from jitterloop.plant.lti import preset
+from jitterloop.services.experiment import Scenario, run_inproc
 
 
 @pytest.mark.parametrize("seed", [1, 3])
@@ -27,10 +27,10 @@ def test_inproc_rd100_variable_delay_found(seed):
 
 
 def test_mcap_recording_of_the_loop_is_diagnosed(tmp_path):
-    from analysis.diagnose import load_data
-    from services.experiment import build_loop
-    from services.inproc import InProcessRuntime
-    from services.recording import RecordingWriter
+    from jitterloop.analysis.diagnose import load_data
+    from jitterloop.services.experiment import build_loop
+    from jitterloop.services.inproc import InProcessRuntime
+    from jitterloop.services.recording import RecordingWriter
 
     sc = Scenario("first", "rd100", 2, 1, n_samples=400)
     rt = InProcessRuntime(build_loop(sc)).run()

@@ -11,10 +11,10 @@ import itertools
 
 import numpy as np
 
-from analysis.diagnose.candidates import fit_candidate, loss_posteriors, loss_rate_ml
-from analysis.diagnose.simulation import Segment, predict
-from plant.effects import PacketLoss, hold_lost, sampled_response
-from plant.lti import LtiPlant
+from jitterloop.analysis.diagnose.candidates import fit_candidate, loss_posteriors, loss_rate_ml
+from jitterloop.analysis.diagnose.simulation import Segment, predict
+from jitterloop.plant.effects import PacketLoss, hold_lost, sampled_response
+from jitterloop.plant.lti import LtiPlant
 
 MOTOR = LtiPlant((2.0,), (0.5, 1.0))
 H = 0.05
@@ -109,8 +109,8 @@ def test_reported_rate_is_refitted_on_the_whole_record():
     """Open loop, steps held 4 samples, 12 % losses known: the reported rate against the realised share of
     observable losses over the whole record; the selection (candidate row, fit_after) stays the estimation
     half's."""
-    from analysis.diagnose import diagnose
-    from analysis.diagnose.data import NominalModel, dataset_from_arrays
+    from jitterloop.analysis.diagnose import diagnose
+    from jitterloop.analysis.diagnose.data import NominalModel, dataset_from_arrays
 
     rng = np.random.default_rng(5)
     n = 1600

@@ -7,9 +7,9 @@ cannot explain honestly (the findings are in docs/diagnosis.md).
 
 import pytest
 
-from analysis.diagnose import diagnose, fit_percent
-from analysis.diagnose.real import REAL_DATASETS, REAL_ROOT
-from analysis.diagnose.simulation import Segment, predict
+from jitterloop.analysis.diagnose import diagnose, fit_percent
+from jitterloop.analysis.diagnose.real import REAL_DATASETS, REAL_ROOT
+from jitterloop.analysis.diagnose.simulation import Segment, predict
 
 pytestmark = pytest.mark.skipif(not REAL_ROOT.exists(), reason="shared/data/real not present")
 

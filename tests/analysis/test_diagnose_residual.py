@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from analysis.diagnose.residual import (
+from jitterloop.analysis.diagnose.residual import (
     effective_samples,
     energy_windows,
     heteroscedasticity,
@@ -65,7 +65,7 @@ def test_ma_whiten_recovers_white_noise_of_a_known_ma_filter():
     """Innovations of white noise through A(q) = (1 - 0.9 q^-1)(1 - 0.8 q^-1): the inverse filter returns it."""
     from scipy.signal import lfilter
 
-    from analysis.diagnose.residual import ma_whiten
+    from jitterloop.analysis.diagnose.residual import ma_whiten
 
     rng = np.random.default_rng(6)
     w = rng.normal(size=4000)

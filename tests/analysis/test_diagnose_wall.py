@@ -1,7 +1,7 @@
 """The project's own distributed loop: the delay the bus added, found by ``diagnose``.
 
 The paper's first-order loop (model 2) runs through Zenoh, every service in
-its own session (:func:`services.distributed.run_in_threads`), and the
+its own session (:func:`jitterloop.services.distributed.run_in_threads`), and the
 telemetry is written to an MCAP as the recorder does. The bus proxy holds
 every actuation frame to ``t_sample + tau_k``. The diagnosis sees the
 controller's ``u, y, r`` only (at the nominal instants ``k h``), against the
@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.diagnose.simulation import fit_percent
-from analysis.recording import read_recording
-from plant.discretize import discretize
-from plant.lti import preset
-from services.distributed import run_in_threads
-from services.experiment import Scenario
-from services.recording import RecordingWriter
-from services.service import recording_metadata
+from jitterloop.analysis.diagnose.simulation import fit_percent
+from jitterloop.analysis.recording import read_recording
+from jitterloop.plant.discretize import discretize
+from jitterloop.plant.lti import preset
+from jitterloop.services.distributed import run_in_threads
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.recording import RecordingWriter
+from jitterloop.services.service import recording_metadata
 
 ROOT = Path(__file__).resolve().parents[2]
 #: simulated seconds per wall second: a 2.8 s period lasts 280 ms
@@ -53,7 +53,7 @@ NOMINAL_TOML = "[plant]\nnum = [0.05]\nden = [1.0, 0.05]\n"
 def _diagnose_cli(data: Path, tmp: Path, stem: str, plot: bool = False) -> subprocess.CompletedProcess:
     model = tmp / "nominal.toml"
     model.write_text(NOMINAL_TOML)
-    cmd = [sys.executable, "-m", "services.cli", "diagnose", str(data), "--model", str(model),
+    cmd = [sys.executable, "-m", "jitterloop.services.cli", "diagnose", str(data), "--model", str(model),
            "--json", str(tmp / f"{stem}.json"), "--quiet"]
     if plot:
         cmd += ["--plot", str(tmp / f"{stem}.png")]

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from analysis.figures import delay_figure, ise_boxplots, paper_figures, parameters_figure, signals_figure
-from plant.lti import preset
-from services.experiment import Scenario, run_inproc
+from jitterloop.analysis.figures import delay_figure, ise_boxplots, paper_figures, parameters_figure, signals_figure
+from jitterloop.plant.lti import preset
+from jitterloop.services.experiment import Scenario, run_inproc
 
 
 def assert_shows_data(path, min_colours=8):

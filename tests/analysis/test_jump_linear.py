@@ -6,24 +6,24 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_lyapunov
 
-from analysis.ise import continuous_ise
-from analysis.jump_linear import (
+from jitterloop.analysis.ise import continuous_ise
+from jitterloop.analysis.jump_linear import (
     expected_cost,
     frozen_loop,
     gammas,
     monte_carlo_cost,
     stationary_second_moment,
 )
-from analysis.runlog import runlog_from_telemetry
-from analysis.theory import expected_model2_params
-from plant.arx import arx_model
-from plant.discretize import discretize
-from plant.lti import preset
-from plant.rls import rls_init
-from services.experiment import LINKS, Scenario, build_nodes
-from services.inproc import InProcessRuntime
-from services.pole_placement import design, design_spec
-from services.wiring import Wiring
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.analysis.theory import expected_model2_params
+from jitterloop.plant.arx import arx_model
+from jitterloop.plant.discretize import discretize
+from jitterloop.plant.lti import preset
+from jitterloop.plant.rls import rls_init
+from jitterloop.services.experiment import LINKS, Scenario, build_nodes
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.pole_placement import design, design_spec
+from jitterloop.services.wiring import Wiring
 
 
 class _Discrete:

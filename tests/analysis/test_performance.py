@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.ise import continuous_ise
-from analysis.performance import (
+from jitterloop.analysis.ise import continuous_ise
+from jitterloop.analysis.performance import (
     Performance,
     continuous_metrics,
     output_trajectory,
@@ -15,9 +15,9 @@ from analysis.performance import (
     sampled_metrics,
     trajectory,
 )
-from analysis.runlog import RunLog
-from plant.lti import plant_from_tf, preset
-from services.experiment import Scenario, run_inproc
+from jitterloop.analysis.runlog import RunLog
+from jitterloop.plant.lti import plant_from_tf, preset
+from jitterloop.services.experiment import Scenario, run_inproc
 
 
 @pytest.fixture(scope="module")

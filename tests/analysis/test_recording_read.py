@@ -1,4 +1,4 @@
-"""analysis.recording: reading MCAP recordings back, damaged ones included; jitterloop analyze."""
+"""jitterloop.analysis.recording: reading MCAP recordings back, damaged ones included; jitterloop analyze."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
-from analysis.convergence import convergence, theory_params
-from analysis.metrics import run_metrics
-from analysis.recording import RecordingError, analyze_recording, read_recording, runlogs
-from services.cli import main
-from services.cli_record import bench_analyze
-from services.experiment import Scenario, build_loop, run_inproc
-from services.inproc import InProcessRuntime
-from services.recording import RecordingWriter
+from jitterloop.analysis.convergence import convergence, theory_params
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.recording import RecordingError, analyze_recording, read_recording, runlogs
+from jitterloop.services.cli import main
+from jitterloop.services.cli_record import bench_analyze
+from jitterloop.services.experiment import Scenario, build_loop, run_inproc
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.recording import RecordingWriter
 
 SCENARIO = Scenario("second", "rd75", 2, 0)
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from analysis.paper import DELAYS, PAPER_ISE, PAPER_PARAMS, PAPER_THEORY
-from analysis.report import check_runs, load_runs
-from services.cli import main
-from services.cli_report import rerun_row
-from services.reproduce import reproduce
+from jitterloop.analysis.paper import DELAYS, PAPER_ISE, PAPER_PARAMS, PAPER_THEORY
+from jitterloop.analysis.report import check_runs, load_runs
+from jitterloop.services.cli import main
+from jitterloop.services.cli_report import rerun_row
+from jitterloop.services.reproduce import reproduce
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def parse_table(md: str, title_start: str) -> list[list[str]]:
 
 
 def fmt_ise(v: float) -> str:
-    """Independent of analysis.tables: one decimal, or one-decimal scientific from 1e4, 'div.' for diverged."""
+    """Independent of jitterloop.analysis.tables: one decimal, or one-decimal scientific from 1e4, 'div.' for diverged."""
     if math.isinf(v):
         return "div."
     return f"{v:.1e}" if abs(v) >= 1e4 else f"{v:.1f}"

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from analysis.metrics import run_metrics
-from analysis.sweep import (
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.sweep import (
     DEFAULT_BOUNDS,
     SweepPoint,
     experiment_for,
@@ -21,10 +21,10 @@ from analysis.sweep import (
     window_for,
     write_sweep_json,
 )
-from plant.lti import preset
-from services.cli import main
-from services.cli_sweep import parse_bounds, run_point
-from services.experiment import Scenario, run_inproc
+from jitterloop.plant.lti import preset
+from jitterloop.services.cli import main
+from jitterloop.services.cli_sweep import parse_bounds, run_point
+from jitterloop.services.experiment import Scenario, run_inproc
 
 
 def test_rule_of_thumb_contains_the_papers_periods_as_upper_limits():

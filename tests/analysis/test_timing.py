@@ -1,10 +1,10 @@
 """Timing read from a recording: zero on the virtual clock, where every stamp is the emulated time."""
 
-from analysis.timing import wall_clock_timing
-from services.experiment import Scenario, build_loop
-from services.inproc import InProcessRuntime
-from services.recording import RecordingWriter
-from services.service import recording_metadata
+from jitterloop.analysis.timing import wall_clock_timing
+from jitterloop.services.experiment import Scenario, build_loop
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.recording import RecordingWriter
+from jitterloop.services.service import recording_metadata
 
 
 def test_virtual_clock_recording_has_no_jitter_and_no_delivery_error(tmp_path):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from plant.arx import ArxStructure, arx_model
+from jitterloop.plant.arx import ArxStructure, arx_model
 
 
 @pytest.mark.parametrize(

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from plant.delays import DELAY_PROFILES, DelayProfile, delay_profile, read_delay_file
-from plant.lti import preset
+from jitterloop.plant.delays import DELAY_PROFILES, DelayProfile, delay_profile, read_delay_file
+from jitterloop.plant.lti import preset
 
 N_MC = 200_000
 PLANTS = [(preset(n).h, preset(n).ref_delay) for n in ("first", "second")]

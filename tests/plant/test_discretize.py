@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
-from plant.discretize import (
+from jitterloop.plant.discretize import (
     DelayedDiscretization,
     _modal,
     _zoh_step_expm,
@@ -20,7 +20,7 @@ from plant.discretize import (
     discretize,
     zoh_step,
 )
-from plant.lti import LtiPlant, plant_from_tf, preset
+from jitterloop.plant.lti import LtiPlant, plant_from_tf, preset
 
 def _random_plant(rng, n: int) -> LtiPlant:
     """A random strictly proper plant with real stable-ish poles and a zero or two."""

@@ -10,8 +10,8 @@ must shrink about linearly with ``dt`` toward the exact hybrid solution.
 import numpy as np
 import pytest
 
-from plant.effects import STUCK, CoulombFriction, EffectError, simulate
-from plant.lti import plant_from_tf, preset
+from jitterloop.plant.effects import STUCK, CoulombFriction, EffectError, simulate
+from jitterloop.plant.lti import plant_from_tf, preset
 
 
 def _moreau(plant, h, u, fc, cv, m):

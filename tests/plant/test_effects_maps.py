@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.effects import (
+from jitterloop.plant.effects import (
     EFFECTS,
     Backlash,
     DeadZone,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant.effects import (
+from jitterloop.plant.effects import (
     ActuatorLag,
     Backlash,
     DeadTime,
@@ -24,7 +24,7 @@ from plant.effects import (
     simulate,
     simulate_sampled,
 )
-from plant.lti import plant_from_tf, preset
+from jitterloop.plant.lti import plant_from_tf, preset
 
 P2 = preset("second").plant
 H2 = 0.33
@@ -123,7 +123,7 @@ def test_fast_route_equals_event_route(effects):
     rng = np.random.default_rng(1)
     u = rng.normal(size=120)
     p = plant_from_tf([2.0, 1.0], [1.0, 1.2, 2.0])
-    from plant.effects import augmented_plant
+    from jitterloop.plant.effects import augmented_plant
 
     x0 = rng.normal(size=augmented_plant(p, effects).order)
     a = simulate(p, H2, u, effects, x0=x0, u_init=0.4).y

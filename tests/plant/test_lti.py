@@ -4,7 +4,7 @@ import control
 import numpy as np
 import pytest
 
-from plant.lti import PRESETS, LtiPlant, PlantPreset, plant_from_tf, preset
+from jitterloop.plant.lti import PRESETS, LtiPlant, PlantPreset, plant_from_tf, preset
 
 
 def _tf_of(plant: LtiPlant, s: complex) -> complex:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from plant.arx import arx_model
-from plant.rls import RlsState, rls_init, rls_update
+from jitterloop.plant.arx import arx_model
+from jitterloop.plant.rls import RlsState, rls_init, rls_update
 
 # model 2 of the second-order plant at tau = 0.3 h (eq. 16)
 THETA_TRUE = np.array([-1.69934626, 0.8478937, 0.03826915, 0.1039493, 0.00632899])

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant.lti import plant_from_tf, preset
-from plant.simulator import PlantSimulator, PlantState
+from jitterloop.plant.lti import plant_from_tf, preset
+from jitterloop.plant.simulator import PlantSimulator, PlantState
 
 
 def _second_order_step(t):

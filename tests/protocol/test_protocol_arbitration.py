@@ -1,14 +1,16 @@
-"""Tests for protocol.arbitration, against a wired-AND simulation of the bus."""
+"""Tests for jitterloop.protocol.arbitration, against a wired-AND simulation of the bus."""
 
 import doctest
 import random
 
 import pytest
 
-import protocol.arbitration
-from protocol.arbitration import arbitrate, arbitration_key
-from protocol.frame import CanFrame
-from protocol.stuffing import frame_bits
+import jitterloop.protocol.arbitration
+
+from jitterloop import protocol
+from jitterloop.protocol.arbitration import arbitrate, arbitration_key
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.stuffing import frame_bits
 
 
 def wired_and_winner(frames):
@@ -28,7 +30,7 @@ def wired_and_winner(frames):
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.arbitration).failed == 0
+    assert doctest.testmod(jitterloop.protocol.arbitration).failed == 0
 
 
 def test_lower_id_wins():

@@ -1,4 +1,4 @@
-"""Tests for protocol.bit_timing."""
+"""Tests for jitterloop.protocol.bit_timing."""
 
 import dataclasses
 import doctest
@@ -6,8 +6,10 @@ import random
 
 import pytest
 
-import protocol.bit_timing
-from protocol.bit_timing import (
+import jitterloop.protocol.bit_timing
+
+from jitterloop import protocol
+from jitterloop.protocol.bit_timing import (
     ERROR_FRAME_BITS,
     VALID_BITRATES,
     BitTiming,
@@ -18,13 +20,13 @@ from protocol.bit_timing import (
     frame_duration,
     worst_case_bits,
 )
-from protocol.crc import crc15
-from protocol.frame import CanFrame
-from protocol.stuffing import frame_bits, unstuffed_length
+from jitterloop.protocol.crc import crc15
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.stuffing import frame_bits, unstuffed_length
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.bit_timing).failed == 0
+    assert doctest.testmod(jitterloop.protocol.bit_timing).failed == 0
 
 
 @pytest.mark.parametrize("bitrate", [125_000, 250_000, 500_000, 1_000_000])

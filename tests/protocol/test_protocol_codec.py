@@ -1,4 +1,4 @@
-"""Tests for protocol.codec and the packaged DBC."""
+"""Tests for jitterloop.protocol.codec and the packaged DBC."""
 
 import doctest
 import math
@@ -9,8 +9,10 @@ from importlib import resources
 import cantools
 import pytest
 
-import protocol.codec
-from protocol.codec import (
+import jitterloop.protocol.codec
+
+from jitterloop import protocol
+from jitterloop.protocol.codec import (
     ACTUATION_IDS,
     BACKGROUND_IDS,
     LOOPS,
@@ -30,7 +32,7 @@ from protocol.codec import (
     load_database,
     quantize,
 )
-from protocol.frame import CanFrame
+from jitterloop.protocol.frame import CanFrame
 
 # Rounding to the 1e-6 grid errs by at most half a step; the float product
 # raw * 1e-6 adds at most a few ulps of |value| <= 2147.5 (below 1e-12).
@@ -43,7 +45,7 @@ def codec():
 
 
 def dbc_text():
-    return resources.files("protocol").joinpath("jitterloop.dbc").read_text(encoding="utf-8")
+    return resources.files("jitterloop.protocol").joinpath("jitterloop.dbc").read_text(encoding="utf-8")
 
 
 def random_value(rng):
@@ -56,7 +58,7 @@ def random_value(rng):
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.codec).failed == 0
+    assert doctest.testmod(jitterloop.protocol.codec).failed == 0
 
 
 # -- the DBC ------------------------------------------------------------------
@@ -362,7 +364,7 @@ def test_direct_packing_of_m1_and_m2_gives_cantools_bytes():
     """The per-sample fast path against cantools' own encoder, value by value."""
     import numpy as np
 
-    from protocol.codec import SIGNAL_MAX, SIGNAL_MIN, Codec
+    from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, Codec
 
     codec = Codec()
     rng = np.random.default_rng(7)
@@ -385,8 +387,8 @@ def test_direct_packing_of_m1_and_m2_gives_cantools_bytes():
 def test_direct_unpacking_of_m1_and_m2_gives_cantools_values():
     import numpy as np
 
-    from protocol.codec import Codec
-    from protocol.frame import CanFrame
+    from jitterloop.protocol.codec import Codec
+    from jitterloop.protocol.frame import CanFrame
 
     codec = Codec()
     rng = np.random.default_rng(11)

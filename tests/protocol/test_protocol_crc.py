@@ -1,12 +1,14 @@
-"""Tests for protocol.crc, against an independent long division and published values."""
+"""Tests for jitterloop.protocol.crc, against an independent long division and published values."""
 
 import doctest
 import random
 
 import pytest
 
-import protocol.crc
-from protocol.crc import crc15, crc15_int
+import jitterloop.protocol.crc
+
+from jitterloop import protocol
+from jitterloop.protocol.crc import crc15, crc15_int
 
 # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1, leading term included.
 GENERATOR = 0b1100_0101_1001_1001
@@ -28,7 +30,7 @@ def bits_of(value, width):
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.crc).failed == 0
+    assert doctest.testmod(jitterloop.protocol.crc).failed == 0
 
 
 def test_matches_long_division_on_random_sequences():

@@ -1,16 +1,18 @@
-"""Tests for protocol.frame."""
+"""Tests for jitterloop.protocol.frame."""
 
 import dataclasses
 import doctest
 
 import pytest
 
-import protocol.frame
-from protocol.frame import CanFrame, FrameError
+import jitterloop.protocol.frame
+
+from jitterloop import protocol
+from jitterloop.protocol.frame import CanFrame, FrameError
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.frame).failed == 0
+    assert doctest.testmod(jitterloop.protocol.frame).failed == 0
 
 
 @pytest.mark.parametrize("frame_id", [0, 0x123, 0x7FF])

@@ -1,16 +1,18 @@
-"""Tests for protocol.keys."""
+"""Tests for jitterloop.protocol.keys."""
 
 import dataclasses
 import doctest
 
 import pytest
 
-import protocol.keys
-from protocol.keys import KeyExprError, Keys, validate_chunk, validate_prefix
+import jitterloop.protocol.keys
+
+from jitterloop import protocol
+from jitterloop.protocol.keys import KeyExprError, Keys, validate_chunk, validate_prefix
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.keys).failed == 0
+    assert doctest.testmod(jitterloop.protocol.keys).failed == 0
 
 
 def test_default_keys():

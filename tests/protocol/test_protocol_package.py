@@ -6,8 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import protocol
-
+from jitterloop import protocol
 MODULES = ["frame", "crc", "stuffing", "bit_timing", "arbitration", "codec", "keys"]
 ROOT = Path(protocol.__file__).resolve().parent.parent
 
@@ -15,7 +14,7 @@ ROOT = Path(protocol.__file__).resolve().parent.parent
 def test_package_reexports_every_module_surface_once():
     names = []
     for name in MODULES:
-        module = importlib.import_module(f"protocol.{name}")
+        module = importlib.import_module(f"jitterloop.protocol.{name}")
         assert module.__all__, name
         for symbol in module.__all__:
             assert hasattr(module, symbol), f"{name}.{symbol}"
@@ -36,9 +35,9 @@ def test_public_callables_are_documented():
 
 def test_imports_no_other_layer_and_no_middleware():
     code = (
-        "import sys, protocol; protocol.Codec(); "
-        "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
-        "('plant', 'services', 'analysis', 'zenoh', 'rerun', 'mcap')); "
+        "import sys; import jitterloop.protocol as protocol; protocol.Codec(); "
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('zenoh', 'rerun', 'mcap') "
+        "or m.split('.')[:2] in (['jitterloop', 'plant'], ['jitterloop', 'services'], ['jitterloop', 'analysis'])); "
         "print(','.join(bad))"
     )
     result = subprocess.run(
@@ -50,4 +49,4 @@ def test_imports_no_other_layer_and_no_middleware():
 def test_dbc_ships_as_package_data():
     assert (ROOT / "protocol" / "jitterloop.dbc").is_file()
     pyproject = (ROOT / "pyproject.toml").read_text()
-    assert 'protocol = ["*.dbc"]' in pyproject
+    assert '"jitterloop.protocol" = ["*.dbc"]' in pyproject

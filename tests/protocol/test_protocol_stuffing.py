@@ -1,14 +1,16 @@
-"""Tests for protocol.stuffing: frame bits and stuff-bit counting."""
+"""Tests for jitterloop.protocol.stuffing: frame bits and stuff-bit counting."""
 
 import doctest
 import random
 
 import pytest
 
-import protocol.stuffing
-from protocol.crc import crc15
-from protocol.frame import CanFrame
-from protocol.stuffing import (
+import jitterloop.protocol.stuffing
+
+from jitterloop import protocol
+from jitterloop.protocol.crc import crc15
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.stuffing import (
     count_stuff_bits,
     frame_bits,
     frame_stuff_bits,
@@ -59,7 +61,7 @@ def random_frame(rng):
 
 
 def test_doctests():
-    assert doctest.testmod(protocol.stuffing).failed == 0
+    assert doctest.testmod(jitterloop.protocol.stuffing).failed == 0
 
 
 def test_standard_frame_bit_layout():
@@ -190,7 +192,7 @@ def test_fast_count_matches_reference_on_run_heavy_sequences():
         while len(bits) < 120:
             bits += [rng.randrange(2)] * rng.randrange(1, 13)
         text = "".join(map(str, bits))
-        assert protocol.stuffing._count_stuff_string(text) == count_stuff_bits(bits)
+        assert jitterloop.protocol.stuffing._count_stuff_string(text) == count_stuff_bits(bits)
 
 
 def test_unstuffed_length_formula():

@@ -2,9 +2,9 @@
 
 import pytest
 
-from protocol.codec import Codec
-from protocol.frame import CanFrame
-from protocol.secoc import (AuthenticationError, DuplicateFrameError, FreshnessMismatchError, SecOC,
+from jitterloop.protocol.codec import Codec
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.secoc import (AuthenticationError, DuplicateFrameError, FreshnessMismatchError, SecOC,
                             StaleFrameError, accept_freshness, load_key)
 
 KEY = bytes(range(16))

@@ -22,8 +22,8 @@ import math
 import numpy as np
 import pytest
 
-from protocol.arbitration import arbitration_key
-from protocol.bit_timing import (
+from jitterloop.protocol.arbitration import arbitration_key
+from jitterloop.protocol.bit_timing import (
     INTERFRAME_BITS,
     VALID_BITRATES,
     BitTiming,
@@ -32,14 +32,14 @@ from protocol.bit_timing import (
     frame_bit_length,
     worst_case_bits,
 )
-from protocol.codec import ACTUATION_IDS, BACKGROUND_IDS, Codec
-from protocol.frame import CanFrame
-from protocol.stuffing import unstuffed_length
-from services.bus import BackgroundSource, BusConfig, CanBusNode
-from services.inproc import InProcessRuntime
-from services.messages import BusFrame
-from services.node import Send, Step
-from services.wiring import Wiring
+from jitterloop.protocol.codec import ACTUATION_IDS, BACKGROUND_IDS, Codec
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.stuffing import unstuffed_length
+from jitterloop.services.bus import BackgroundSource, BusConfig, CanBusNode
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.messages import BusFrame
+from jitterloop.services.node import Send, Step
+from jitterloop.services.wiring import Wiring
 
 CODEC = Codec()
 M2_ID = ACTUATION_IDS["l1"]  # 0x108

@@ -9,7 +9,7 @@
   ENTRYPOINT runs ``jitterloop``; ``docker-compose config`` accepts the file
   (skipped where Debian's docker-compose is not installed).
 * **Launch**: every compose service's own command runs as a local process
-  (``python -m services.cli service NAME --config compose/jitterloop.toml``),
+  (``python -m jitterloop.services.cli service NAME --config compose/jitterloop.toml``),
   the file unchanged; only what must differ outside a container is
   overridden, through the JITTERLOOP_* variables the loader honours: the
   recordings folder (a tmp dir) and the router's address (compose's host name
@@ -24,7 +24,7 @@
   - ``loopback``: the same processes on 127.0.0.1 (always runs).
 
   Checks: the coordinator exits 0; the recorder wrote one MCAP (and .rrd)
-  per scenario, readable with :func:`analysis.recording.read_recording`, with
+  per scenario, readable with :func:`jitterloop.analysis.recording.read_recording`, with
   the expected channels and 83 samples, and an ISE within 1 % of the
   in-process run of the same scenario; every other service exited 0 when told
   (the nodes and the recorder by the coordinator's exit, the router by
@@ -46,10 +46,10 @@ from pathlib import Path
 
 import pytest
 
-from analysis.metrics import run_metrics
-from analysis.recording import read_recording, runlogs
-from services.experiment import N_SAMPLES, Scenario, run_inproc
-from services.service_config import SERVICES, load_service_config
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.recording import read_recording, runlogs
+from jitterloop.services.experiment import N_SAMPLES, Scenario, run_inproc
+from jitterloop.services.service_config import SERVICES, load_service_config
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "compose.yaml"
@@ -336,7 +336,7 @@ def test_compose_config_files_load(compose):
         assert path.is_file(), f"{name}: config {path} is not in the repository"
         config = load_service_config(path, env=service_env(svc))
         if name == "router":
-            from services.router import router_options
+            from jitterloop.services.router import router_options
 
             opts = router_options(config)
             assert opts.mode == "router" and opts.listen and not opts.connect
@@ -374,7 +374,7 @@ def test_dockerfile():
                 if not any(c in src for c in "*?["):
                     assert (REPO / src).exists(), f"Dockerfile copies {src}, not in the repository"
     scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
-    assert scripts["jitterloop"] == "services.cli:main"
+    assert scripts["jitterloop"] == "jitterloop.services.cli:main"
 
 
 def test_docker_compose_config(compose, tmp_path):
@@ -481,7 +481,7 @@ def _tail(log: Path, n: int = 30) -> str:
 
 @pytest.mark.parametrize("variant", ["netns", "loopback"])
 def test_compose_services_run_as_processes(variant, compose, inproc_ise, tmp_path):
-    assert "router" in SERVICES, "`jitterloop service router` is not registered (services.service_config.SERVICES)"
+    assert "router" in SERVICES, "`jitterloop service router` is not registered (jitterloop.services.service_config.SERVICES)"
     services = compose["services"]
     order = ["router"] + [n for n in services if n != "router"]
     out = tmp_path / "recordings"
@@ -491,7 +491,7 @@ def test_compose_services_run_as_processes(variant, compose, inproc_ise, tmp_pat
         logs = {name: tmp_path / f"{name}.log" for name in order}
         try:
             if net.kind == "loopback":
-                from services.zenoh_config import free_tcp_port
+                from jitterloop.services.zenoh_config import free_tcp_port
 
                 port = str(free_tcp_port())
             else:
@@ -511,7 +511,7 @@ def test_compose_services_run_as_processes(variant, compose, inproc_ise, tmp_pat
                 assert (local_cfg.scenarios, local_cfg.prefix, local_cfg.clock, local_cfg.zenoh.mode, local_cfg.zenoh.cfg) == \
                        (compose_cfg.scenarios, compose_cfg.prefix, compose_cfg.clock, compose_cfg.zenoh.mode, compose_cfg.zenoh.cfg)
                 cmd = [str(cfg_path) if a == in_container else a for a in svc["command"]]
-                argv = net.prefixes[name] + [sys.executable, "-m", "services.cli", *cmd]
+                argv = net.prefixes[name] + [sys.executable, "-m", "jitterloop.services.cli", *cmd]
                 with logs[name].open("wb") as fh:
                     procs[name] = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO)
 
@@ -554,7 +554,7 @@ def test_compose_services_run_as_processes(variant, compose, inproc_ise, tmp_pat
                 except subprocess.TimeoutExpired:
                     pass
 
-    from services.service import recording_name
+    from jitterloop.services.service import recording_name
 
     mcaps = sorted(out.glob("*.mcap"))
     assert [m.stem for m in mcaps] == [recording_name(i, sc) for i, sc in enumerate(REFERENCE)], mcaps

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from plant.arx import ArxStructure, arx_model
-from plant.discretize import discretize
-from plant.lti import preset
-from services.controller import initial_guess, square_wave
-from services.experiment import Scenario, run_inproc
+from jitterloop.plant.arx import ArxStructure, arx_model
+from jitterloop.plant.discretize import discretize
+from jitterloop.plant.lti import preset
+from jitterloop.services.controller import initial_guess, square_wave
+from jitterloop.services.experiment import Scenario, run_inproc
 
 
 def test_square_wave_alternates_every_half_period():
@@ -87,7 +87,7 @@ def test_second_order_loop_identifies_the_plant():
 def test_reference_is_the_configurations_square_wave():
     from dataclasses import replace
 
-    from services.experiment import Scenario
+    from jitterloop.services.experiment import Scenario
 
     cfg = replace(Scenario("first", "ref", 2).controller_config(), half_period=4, reference_amplitude=-2.0)
     assert [cfg.reference(k) for k in (0, 3, 4, 7, 8)] == [-2.0, -2.0, 2.0, 2.0, -2.0]

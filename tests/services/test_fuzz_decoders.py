@@ -12,14 +12,14 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.codec import BadFrameError, Codec
-from protocol.frame import CanFrame
-from protocol.secoc import SecOC
-from services.actuator import ActuatorNode
-from services.controller import ControllerNode
-from services.experiment import Scenario
-from services.messages import BusFrame
-from services.wire import WireError, decode_message, loads
+from jitterloop.protocol.codec import BadFrameError, Codec
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.secoc import SecOC
+from jitterloop.services.actuator import ActuatorNode
+from jitterloop.services.controller import ControllerNode
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.messages import BusFrame
+from jitterloop.services.wire import WireError, decode_message, loads
 
 CODEC = Codec()
 SECOC = SecOC(bytes(range(16)), CODEC)

@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.paper import PAPER_ISE
-from services.reproduce import reproduce, theory_block
+from jitterloop.analysis.paper import PAPER_ISE
+from jitterloop.services.reproduce import reproduce, theory_block
 
 SEEDS = 20
 

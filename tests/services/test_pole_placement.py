@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from services.pole_placement import (
+from jitterloop.services.pole_placement import (
     DESIGN_PRESETS,
     Controller,
     DesignSpec,
@@ -259,7 +259,7 @@ def test_controller_equality():
 
 @pytest.mark.parametrize("n,nb", [(1, 1), (1, 2), (2, 2), (2, 3), (3, 4)])
 def test_cached_sylvester_layout_matches_the_reference_builder(n, nb):
-    from services.pole_placement import _sylvester_index, sylvester
+    from jitterloop.services.pole_placement import _sylvester_index, sylvester
 
     rng = np.random.default_rng(n * 10 + nb)
     Aint = rng.normal(size=n + 2)

@@ -1,4 +1,4 @@
-"""services.recording: MCAP + Rerun writer; services.cli_record: view."""
+"""jitterloop.services.recording: MCAP + Rerun writer; jitterloop.services.cli_record: view."""
 
 from __future__ import annotations
 
@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from analysis.recording import read_recording, runlogs
-from analysis.runlog import runlog_from_telemetry
-from services import cli_record
-from services.cli import main
-from services.experiment import Scenario, build_loop
-from services.inproc import InProcessRuntime
-from services.recording import CHANNEL_FIELDS, RecordingWriter, channel_schema
+from jitterloop.analysis.recording import read_recording, runlogs
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.services import cli_record
+from jitterloop.services.cli import main
+from jitterloop.services.experiment import Scenario, build_loop
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.recording import CHANNEL_FIELDS, RecordingWriter, channel_schema
 
 SCENARIO = Scenario("first", "rd75", 2, 0)
 TOPICS = {"/sensor/sample", "/controller/control", "/actuator/applied", "/bus/bus", "/plant/plant_init"}
@@ -207,7 +207,7 @@ def test_a_crash_loses_at_most_the_open_chunk(tmp_path):
     script = textwrap.dedent(f"""
         import os, signal, sys
         sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})
-        from services.recording import RecordingWriter
+        from jitterloop.services.recording import RecordingWriter
         w = RecordingWriter({str(path)!r}, metadata={{"h": 0.33}}, chunk_size=4096, chunk_span=1e9)
         for k in range(2000):
             w.add("sensor", {{"ch": "sample", "k": k, "t": k * 0.33, "t_sent": k * 0.33, "y": k * 0.5}})
@@ -303,7 +303,7 @@ def test_view_spawns_the_venv_rerun(recorded, monkeypatch):
 
 
 def test_a_failing_view_never_costs_the_record(tmp_path, monkeypatch):
-    from services import recording
+    from jitterloop.services import recording
 
     def boom(self, node, rec):
         raise RuntimeError("viewer sink down")

@@ -6,8 +6,8 @@ import threading
 import pytest
 import zenoh
 
-from services.access_control import SecurityConfig, acl_config, client_cfg, router_cfg, write_credentials
-from services.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
+from jitterloop.services.access_control import SecurityConfig, acl_config, client_cfg, router_cfg, write_credentials
+from jitterloop.services.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 
 USERS = ("sensor", "bus", "controller", "actuator", "plant", "recorder", "coordinator")
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from services.chaos import chaos_plan, kill9_report, run_chaos, run_kill9
-from services.cli import main
-from services.experiment import Scenario
-from services.recording import CHUNK_SPAN
+from jitterloop.services.chaos import chaos_plan, kill9_report, run_chaos, run_kill9
+from jitterloop.services.cli import main
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.recording import CHUNK_SPAN
 
 
 @pytest.mark.parametrize("name", ["forge", "replay", "garbage"])
@@ -42,7 +42,7 @@ def test_cli_writes_a_report(tmp_path, capsys):
 def test_kill9_controller_restores_from_checkpoint_and_the_recording_survives(tmp_path):
     """A real SIGKILL of the controller process 11 s in (sample ~33: the loop is in
     the transient after the reference step at 30) and a restart at once."""
-    from analysis.recording import read_recording
+    from jitterloop.analysis.recording import read_recording
 
     sc = Scenario("second", "ref", 2, 0, n_samples=60)
     res = run_kill9(sc, "controller", 11.0, tmp_path)
@@ -59,7 +59,7 @@ def test_kill9_recorder_keeps_the_old_file_and_starts_a_new_one(tmp_path):
     """A real SIGKILL of the recorder 8 s in: the file it was writing stays as the
     kill left it and reads up to its last complete chunk with a warning; the
     restarted recorder writes the rest of the run to a new file."""
-    from analysis.recording import read_recording
+    from jitterloop.analysis.recording import read_recording
 
     sc = Scenario("second", "ref", 2, 0, n_samples=60)
     res = run_kill9(sc, "recorder", 8.0, tmp_path)
@@ -88,7 +88,7 @@ def test_kill9_recorder_keeps_the_old_file_and_starts_a_new_one(tmp_path):
 def test_kill9_any_other_service_and_the_loop_resumes(tmp_path, service):
     """SIGKILL one more service 4 s in at 2x (sample ~24) and restart it: it rejoins
     the running loop, commands are applied again to the end, the recording is whole."""
-    from analysis.recording import read_recording
+    from jitterloop.analysis.recording import read_recording
 
     sc = Scenario("second", "ref", 2, 0, n_samples=60)
     res = run_kill9(sc, service, 4.0, tmp_path, speed=2.0)
@@ -105,7 +105,7 @@ def test_kill9_any_other_service_and_the_loop_resumes(tmp_path, service):
 
 
 def test_recovery_is_the_first_return_that_holds():
-    from services.chaos import RECOVERY_HOLD, recovery_samples
+    from jitterloop.services.chaos import RECOVERY_HOLD, recovery_samples
 
     assert RECOVERY_HOLD == 3
     dev = {10: 0.5, 11: 0.2, 12: 0.01, 13: 0.3, 14: 0.01, 15: 0.02, 16: 0.04, 17: 0.9, 18: 0.0}

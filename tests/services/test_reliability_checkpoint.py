@@ -5,13 +5,13 @@ import os
 import numpy as np
 import pytest
 
-from protocol.codec import Codec
-from services.chaos import run_chaos
-from services.checkpoint import CheckpointWriter, load_checkpoint, run_id, write_atomic
-from services.controller import ControllerNode
-from services.experiment import Scenario
-from services.messages import BusFrame
-from services.node import state_digest
+from jitterloop.protocol.codec import Codec
+from jitterloop.services.chaos import run_chaos
+from jitterloop.services.checkpoint import CheckpointWriter, load_checkpoint, run_id, write_atomic
+from jitterloop.services.controller import ControllerNode
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.messages import BusFrame
+from jitterloop.services.node import state_digest
 
 CODEC = Codec()
 
@@ -63,8 +63,8 @@ def test_run_id_separates_runs():
 
 
 def test_configured_controller_restores_its_checkpoint(tmp_path):
-    from services.access_control import SecurityConfig, configured_factory
-    from services.distributed import scenario_setup
+    from jitterloop.services.access_control import SecurityConfig, configured_factory
+    from jitterloop.services.distributed import scenario_setup
 
     setup = {"run": 0, **scenario_setup(Scenario("first", "ref", 2), "wall")}
     sec = SecurityConfig(checkpoint_dir=str(tmp_path))
@@ -89,7 +89,7 @@ def test_in_process_crash_restart_recovers_within_10_samples():
 @pytest.mark.parametrize("down", [2, 4, 6])
 def test_crash_at_any_instant_recovers_within_10_samples(plant, down):
     """The crash instant swept over the run (the reference steps at 30), not picked."""
-    from services.chaos import SCENARIOS, ChaosPlan
+    from jitterloop.services.chaos import SCENARIOS, ChaosPlan
 
     worst = []
     for kill in range(12, 56, 3):
@@ -131,9 +131,9 @@ def test_restarted_plant_host_continues_the_physics(tmp_path):
     by the matrix exponential of the augmented system (scipy), not by the simulator."""
     from scipy.linalg import expm
 
-    from services.access_control import SecurityConfig, configure_node
-    from services.messages import Applied, Read
-    from services.plant_host import PlantNode
+    from jitterloop.services.access_control import SecurityConfig, configure_node
+    from jitterloop.services.messages import Applied, Read
+    from jitterloop.services.plant_host import PlantNode
 
     sc = Scenario("second", "ref", 2, 0)
     plant = sc.preset.plant
@@ -161,9 +161,9 @@ def test_restarted_plant_host_continues_the_physics(tmp_path):
 def test_a_plant_checkpoint_from_the_future_is_not_restored(tmp_path):
     """A checkpoint whose time lies after the start (another campaign's, same setup) must
     not run the simulator backwards: a warning, and the plant starts from rest."""
-    from services.access_control import SecurityConfig, configure_node
-    from services.messages import Applied, Read
-    from services.plant_host import PlantNode
+    from jitterloop.services.access_control import SecurityConfig, configure_node
+    from jitterloop.services.messages import Applied, Read
+    from jitterloop.services.plant_host import PlantNode
 
     plant = Scenario("second", "ref", 2, 0).preset.plant
     setup, sec = {"run": 0, "scenario": "second-ref"}, SecurityConfig(checkpoint_dir=str(tmp_path))
@@ -190,7 +190,7 @@ def test_gap_prediction_that_runs_away_is_not_believed():
 
 
 def test_a_young_estimate_does_not_predict_the_gap():
-    from services.controller import MIN_UPDATES_TO_PREDICT
+    from jitterloop.services.controller import MIN_UPDATES_TO_PREDICT
 
     c = _controller_after(3)
     s = c.state

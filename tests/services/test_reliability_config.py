@@ -2,8 +2,8 @@
 
 import pytest
 
-from services.access_control import write_credentials, write_key_file
-from services.service_config import ConfigError, load_service_config
+from jitterloop.services.access_control import write_credentials, write_key_file
+from jitterloop.services.service_config import ConfigError, load_service_config
 
 BASE = 'prefix = "jl"\n[run]\nscenarios = [ { plant = "first", delay = "ref", model = 1 %s } ]\n'
 

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from protocol.codec import Codec
-from services.actuator import ActuatorNode
-from services.chaos import run_chaos
-from services.controller import ControllerNode
-from services.experiment import Scenario
-from services.messages import BusFrame
+from jitterloop.protocol.codec import Codec
+from jitterloop.services.actuator import ActuatorNode
+from jitterloop.services.chaos import run_chaos
+from jitterloop.services.controller import ControllerNode
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.messages import BusFrame
 
 CODEC = Codec()
 
@@ -68,8 +68,7 @@ def test_controller_skips_rls_on_missing_samples_and_keeps_coefficients():
 
 
 def test_controller_refuses_a_non_finite_estimate(monkeypatch):
-    import services.controller as mod
-
+    import jitterloop.services.controller as mod
     c = ControllerNode(Scenario("first", "ref", 2).controller_config(), codec=CODEC)
     good = c.state.rls
     monkeypatch.setattr(mod, "rls_update", lambda s, phi, y, lam: type(s)(s.theta * np.nan, s.P))

@@ -4,17 +4,17 @@ import math
 
 import numpy as np
 
-from protocol.codec import Codec
-from protocol.frame import CanFrame
-from protocol.secoc import SecOC
-from services.actuator import ActuatorNode
-from services.controller import ControllerNode
-from services.experiment import LINKS, Scenario, build_nodes
-from services.inproc import InProcessRuntime
-from services.messages import BusFrame, Output
-from services.node import state_digest
-from services.sensor import SensorNode
-from services.wiring import Wiring
+from jitterloop.protocol.codec import Codec
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.protocol.secoc import SecOC
+from jitterloop.services.actuator import ActuatorNode
+from jitterloop.services.controller import ControllerNode
+from jitterloop.services.experiment import LINKS, Scenario, build_nodes
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.messages import BusFrame, Output
+from jitterloop.services.node import state_digest
+from jitterloop.services.sensor import SensorNode
+from jitterloop.services.wiring import Wiring
 
 CODEC = Codec()
 KEY = bytes(range(16))
@@ -120,8 +120,8 @@ def test_secoc_on_leaves_y_and_u_unchanged_in_process():
 
 
 def test_zenoh_virtual_clock_equals_inproc_with_secoc_on(monkeypatch, tmp_path):
-    import services.distributed as dist
-    from services.access_control import SecurityConfig, configured_factory, write_key_file
+    import jitterloop.services.distributed as dist
+    from jitterloop.services.access_control import SecurityConfig, configured_factory, write_key_file
 
     key = write_key_file(tmp_path / "k")
     sec = SecurityConfig(secoc=True, key_file=str(key))
@@ -129,7 +129,7 @@ def test_zenoh_virtual_clock_equals_inproc_with_secoc_on(monkeypatch, tmp_path):
     monkeypatch.setattr(dist, "make_factory", lambda name: configured_factory(name, sec, plain(name)))
     sc = Scenario("second", "rd75", 2, 0, n_samples=40)
     campaign = dist.run_in_threads([sc], prefix="test/secoc")
-    from protocol.secoc import load_key
+    from jitterloop.protocol.secoc import load_key
 
     rt = _run(SecOC(load_key(key), CODEC))
     key_ = lambda nr: (nr[0], repr(sorted(nr[1].items())))  # noqa: E731

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from analysis.recording import read_recording
-from services.reproduce import reproduce
+from jitterloop.analysis.recording import read_recording
+from jitterloop.services.reproduce import reproduce
 
 CHANNELS = {"sample", "control", "applied", "bus", "plant_init"}
 
@@ -60,7 +60,7 @@ def test_distributed_and_in_process_give_the_same_rows(zenoh_run, tmp_path):
 
 def test_an_existing_output_folder_is_refused(tmp_path):
     (tmp_path / "keep.txt").write_text("precious")
-    r = subprocess.run([sys.executable, "-m", "services.cli", "reproduce", "--seeds", "1", "--out", str(tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", "reproduce", "--seeds", "1", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "not empty" in r.stderr
     assert (tmp_path / "keep.txt").read_text() == "precious"
@@ -70,7 +70,7 @@ def test_analyze_gives_report_json_numbers_for_each_recording(zenoh_run):
     out, _ = zenoh_run
     rows = json.loads((out / "report.json").read_text())["runs"]
     for row in (rows[2], rows[7], rows[13]):  # rd75 / gam first order, rd100 second order
-        r = subprocess.run([sys.executable, "-m", "services.cli", "analyze", str(out / row["recording"]), "--json"],
+        r = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", "analyze", str(out / row["recording"]), "--json"],
                            capture_output=True, text=True, timeout=120, env={**os.environ, "CI": "1"})
         assert r.returncode == 0, r.stderr
         got = json.loads(r.stdout)
@@ -83,7 +83,7 @@ def test_the_quickstart_form_runs_with_its_default_relative_output_folder(tmp_pa
     """`jitterloop reproduce` from a fresh folder: default runs/reproduce-*, relative paths everywhere."""
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "CI": "1", "PYTHONPATH": str(root)}
-    r = subprocess.run([sys.executable, "-m", "services.cli", "reproduce", "--seeds", "1", "--quiet", "--no-report"],
+    r = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", "reproduce", "--seeds", "1", "--quiet", "--no-report"],
                        capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     (run_dir,) = (tmp_path / "runs").iterdir()

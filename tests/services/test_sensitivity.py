@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from services.sensitivity import (
+from jitterloop.services.sensitivity import (
     VARIANTS,
     format_study,
     run_study,
@@ -15,13 +15,13 @@ from services.sensitivity import (
     variant_delays,
     variant_theta0,
 )
-from plant.arx import arx_model
-from services.cli import main
-from services.controller import initial_guess, square_wave
-from services.experiment import Scenario
-from services.reproduce import run_row
+from jitterloop.plant.arx import arx_model
+from jitterloop.services.cli import main
+from jitterloop.services.controller import initial_guess, square_wave
+from jitterloop.services.experiment import Scenario
+from jitterloop.services.reproduce import run_row
 
-from services.sensitivity import _run_job
+from jitterloop.services.sensitivity import _run_job
 
 V = variant_by_name
 

@@ -18,14 +18,14 @@ import math
 import numpy as np
 import pytest
 
-from protocol.arbitration import arbitration_key
-from protocol.bit_timing import worst_case_bits
-from protocol.codec import ACTUATION_IDS, BACKGROUND_IDS, SAMPLE_IDS
-from protocol.frame import CanFrame
-from services.bus import BackgroundSource
-from services.controller import square_wave
-from services.experiment import Scenario, run_inproc
-from services.shared_bus import (
+from jitterloop.protocol.arbitration import arbitration_key
+from jitterloop.protocol.bit_timing import worst_case_bits
+from jitterloop.protocol.codec import ACTUATION_IDS, BACKGROUND_IDS, SAMPLE_IDS
+from jitterloop.protocol.frame import CanFrame
+from jitterloop.services.bus import BackgroundSource
+from jitterloop.services.controller import square_wave
+from jitterloop.services.experiment import Scenario, run_inproc
+from jitterloop.services.shared_bus import (
     DEFAULT_BACKGROUND,
     SharedBusError,
     build_shared_bus,
@@ -300,10 +300,10 @@ def test_run_shared_bus_cli_records_both_loops(tmp_path):
     import subprocess
     import sys
 
-    from analysis.recording import read_recording
+    from jitterloop.analysis.recording import read_recording
 
     out = tmp_path / "sb"
-    r = subprocess.run([sys.executable, "-m", "services.cli", "run", "--shared-bus", "--delay", "rd75", "--model", "2",
+    r = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", "run", "--shared-bus", "--delay", "rd75", "--model", "2",
                         "--samples", "30", "--out", str(out)], capture_output=True, text=True, timeout=120,
                        env={**__import__("os").environ, "CI": "1"})
     assert r.returncode == 0, r.stderr

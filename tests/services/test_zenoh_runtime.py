@@ -1,6 +1,6 @@
 """The Zenoh runtime against the in-process reference.
 
-Every session is opened by :func:`services.distributed.run_in_threads` on
+Every session is opened by :func:`jitterloop.services.distributed.run_in_threads` on
 loopback with a free port and multicast scouting off, and closed by it.
 No virtual-clock test waits on a sleep: progress is driven by message counts.
 """
@@ -8,11 +8,11 @@ No virtual-clock test waits on a sleep: progress is driven by message counts.
 import numpy as np
 import pytest
 
-from analysis.runlog import runlog_from_telemetry
-from services.distributed import run_in_threads
-from services.experiment import Scenario, build_loop, paper_scenarios
-from services.inproc import InProcessRuntime
-from services.node import state_digest
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.services.distributed import run_in_threads
+from jitterloop.services.experiment import Scenario, build_loop, paper_scenarios
+from jitterloop.services.inproc import InProcessRuntime
+from jitterloop.services.node import state_digest
 
 
 def _inproc(scenario):
@@ -85,8 +85,8 @@ def test_a_host_waiting_for_its_epoch_leaves_on_exit_or_a_later_setup():
     and goes back to ``serve`` (tested on the host's queue, no session needed)."""
     import queue
 
-    from services.wire import dumps
-    from services.zenoh_runtime import NodeHost
+    from jitterloop.services.wire import dumps
+    from jitterloop.services.zenoh_runtime import NodeHost
 
     for msg in ({"op": "exit"}, {"op": "setup", "run": 8}):
         host = NodeHost.__new__(NodeHost)
