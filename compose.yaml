@@ -1,7 +1,7 @@
 # jitterloop on Docker Compose: a Zenoh router and one container per service,
 # all from the image of ./Dockerfile, all configured by one file,
 # compose/jitterloop.toml (the compose/ folder, with its secrets/, is mounted read-only at /config; the
-# JITTERLOOP_* environment variables override it, see services/service_config.py).
+# JITTERLOOP_* environment variables override it, see services/deploy/service_config.py).
 #
 # Run the reference experiment (first-order plant, reference delay, models 1
 # and 2, seed 0, virtual clock) and exit with the coordinator's status:
@@ -24,13 +24,13 @@
 # retry their connection for up to 60 s (compose/jitterloop.toml), so the
 # start order is not critical; depends_on waits for the router's health check.
 #
-# No Docker engine is needed to test this file: tests/services/test_compose.py
+# No Docker engine is needed to test this file: tests/services/deploy/test_compose.py
 # checks it statically (and with `docker-compose config` where installed) and
 # runs every service's own command as a local process, each in its own Linux
 # network namespace where the machine allows it.
 
 services:
-  # The Zenoh router (services/router.py), in the project's own image: no zenohd needed.
+  # The Zenoh router (services/deploy/router.py), in the project's own image: no zenohd needed.
   router:
     build: .
     image: jitterloop:local

@@ -212,7 +212,7 @@ def frozen_loop(plant: LtiPlant, h: float, R, S) -> JumpLinearLoop:
     plant : LtiPlant
     h : float
     R, S : array_like
-        The frozen controller (e.g. ``jitterloop.services.pole_placement.design`` of a
+        The frozen controller (e.g. ``jitterloop.services.nodes.pole_placement.design`` of a
         converged estimate); ``T`` does not enter the regulation problem.
 
     Examples

@@ -1,6 +1,6 @@
 """Read a jitterloop MCAP recording back: records, run configuration, and what was lost.
 
-The recorder (``jitterloop.services.recording.RecordingWriter``) writes one MCAP channel
+The recorder (``jitterloop.services.runtime.recording.RecordingWriter``) writes one MCAP channel
 per (node, channel), topic ``/<node>/<ch>``, JSON messages (the telemetry
 record unchanged), a JSON schema ``jitterloop.<ch>`` per channel name, and a
 metadata record ``jitterloop.run`` holding the run configuration. The

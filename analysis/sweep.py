@@ -36,7 +36,7 @@ different ``h``. Keeping the experiment in samples instead would make the
 steps come faster than the second-order loop settles at small ``h``.
 
 Runs execute in worker processes (``spawn``) through a *runner*, a picklable
-callable ``point -> RunLog`` supplied by the caller (``jitterloop.services.cli_sweep``
+callable ``point -> RunLog`` supplied by the caller (``jitterloop.services.cli.sweep``
 passes the in-process runtime), so this module needs nothing from
 ``services``.
 """
@@ -83,7 +83,7 @@ __all__ = [
 ]
 
 #: The paper's run: 83 samples, the square wave switching every 30
-#: (``jitterloop.services.experiment.N_SAMPLES``, ``ControllerConfig.half_period``).
+#: (``jitterloop.services.loop.scenario.N_SAMPLES``, ``ControllerConfig.half_period``).
 PAPER_SAMPLES = 83
 PAPER_HALF_PERIOD = 30
 

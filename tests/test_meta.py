@@ -195,3 +195,89 @@ def test_version_flag():
     r = subprocess.run([sys.executable, "-m", "jitterloop", "--version"], capture_output=True, text=True,
                        cwd=ROOT, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == f"jitterloop {_project_version()}", (r.stdout, r.stderr)
+
+
+#: services/ rooms in import order: a room imports only itself and the rooms before it.
+ROOMS = ("nodes", "loop", "runtime", "deploy", "studies", "cli")
+#: rooms that may read analysis/ (the studies and the command line present results)
+READS_ANALYSIS = {"studies", "cli"}
+
+
+def _module_imports(path: Path):
+    """Every ``jitterloop.*`` module a file imports (function-local imports included)."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("jitterloop."):
+                    yield a.name
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            if node.module == "jitterloop":
+                yield from (f"jitterloop.{a.name}" for a in node.names)
+            elif node.module.startswith("jitterloop."):
+                yield node.module
+
+
+def _services_modules():
+    for path in sorted((ROOT / "services").rglob("*.py")):
+        rel = path.relative_to(ROOT).with_suffix("")
+        parts = list(rel.parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        yield "jitterloop." + ".".join(parts), path
+
+
+def test_services_rooms_import_one_way():
+    assert sorted(p.name for p in (ROOT / "services").iterdir() if p.is_dir() and (p / "__init__.py").exists()) \
+        == sorted(ROOMS)
+    loose = [p.name for p in (ROOT / "services").glob("*.py") if p.name != "__init__.py"]
+    assert not loose, f"modules outside a room: {loose}"
+    problems = []
+    for mod, path in _services_modules():
+        parts = mod.split(".")
+        if len(parts) < 4:
+            continue
+        room = parts[2]
+        for imp in _module_imports(path):
+            ip = imp.split(".")
+            if ip[1] == "analysis" and room not in READS_ANALYSIS:
+                problems.append(f"{mod} ({room}) imports {imp}")
+            if ip[1] == "services" and len(ip) > 2 and ip[2] in ROOMS:
+                if ROOMS.index(ip[2]) > ROOMS.index(room):
+                    problems.append(f"{mod} ({room}) imports {imp} ({ip[2]}, a later room)")
+    assert not problems, problems
+
+
+def test_no_import_cycle_between_modules():
+    """Between our modules, function-local imports counted: a cycle is a layering bug."""
+    graph = {}
+    for layer in ALLOWED:
+        for path in sorted((ROOT / layer).rglob("*.py")):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                continue  # a package re-exports its modules
+            graph["jitterloop." + ".".join(parts)] = set(_module_imports(path))
+    for mod in graph:  # a package import points at the package's own modules only through __init__
+        graph[mod] = {m for m in graph[mod] if m in graph and m != mod}
+    seen, stack, cycles = set(), [], []
+
+    def visit(m):
+        if m in stack:
+            cycles.append(stack[stack.index(m):] + [m])
+            return
+        if m in seen:
+            return
+        seen.add(m)
+        stack.append(m)
+        for n in sorted(graph[m]):
+            visit(n)
+        stack.pop()
+
+    for m in sorted(graph):
+        visit(m)
+    assert not cycles, cycles[:3]
+
+
+def test_tests_mirror_the_services_rooms():
+    for room in ROOMS:
+        assert (ROOT / "tests" / "services" / room).is_dir(), f"tests/services/{room}/ missing"

@@ -16,7 +16,8 @@ from jitterloop.analysis.convergence import (
 from jitterloop.analysis.runlog import RunLog
 from jitterloop.analysis.theory import expected_model2_params, zero_delay_params
 from jitterloop.plant.lti import preset
-from jitterloop.services.experiment import Scenario, run_inproc
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
 
 
 def _brute_settle(x, ref, rtol, atol):

@@ -12,7 +12,8 @@ import pytest
 
 from jitterloop.analysis.diagnose import NominalModel, dataset_from_arrays, diagnose
 from jitterloop.plant.lti import preset
-from jitterloop.services.experiment import Scenario, run_inproc
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
 
 
 @pytest.mark.parametrize("seed", [1, 3])
@@ -28,9 +29,9 @@ def test_inproc_rd100_variable_delay_found(seed):
 
 def test_mcap_recording_of_the_loop_is_diagnosed(tmp_path):
     from jitterloop.analysis.diagnose import load_data
-    from jitterloop.services.experiment import build_loop
-    from jitterloop.services.inproc import InProcessRuntime
-    from jitterloop.services.recording import RecordingWriter
+    from jitterloop.services.loop.scenario import build_loop
+    from jitterloop.services.runtime.inproc import InProcessRuntime
+    from jitterloop.services.runtime.recording import RecordingWriter
 
     sc = Scenario("first", "rd100", 2, 1, n_samples=400)
     rt = InProcessRuntime(build_loop(sc)).run()

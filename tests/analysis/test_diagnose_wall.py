@@ -1,7 +1,7 @@
 """The project's own distributed loop: the delay the bus added, found by ``diagnose``.
 
 The paper's first-order loop (model 2) runs through Zenoh, every service in
-its own session (:func:`jitterloop.services.distributed.run_in_threads`), and the
+its own session (:func:`jitterloop.services.runtime.distributed.run_in_threads`), and the
 telemetry is written to an MCAP as the recorder does. The bus proxy holds
 every actuation frame to ``t_sample + tau_k``. The diagnosis sees the
 controller's ``u, y, r`` only (at the nominal instants ``k h``), against the
@@ -37,10 +37,10 @@ from jitterloop.analysis.diagnose.simulation import fit_percent
 from jitterloop.analysis.recording import read_recording
 from jitterloop.plant.discretize import discretize
 from jitterloop.plant.lti import preset
-from jitterloop.services.distributed import run_in_threads
-from jitterloop.services.experiment import Scenario
-from jitterloop.services.recording import RecordingWriter
-from jitterloop.services.service import recording_metadata
+from jitterloop.services.runtime.distributed import run_in_threads
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.runtime.recording import RecordingWriter
+from jitterloop.services.deploy.service import recording_metadata
 
 ROOT = Path(__file__).resolve().parents[2]
 #: simulated seconds per wall second: a 2.8 s period lasts 280 ms

@@ -6,7 +6,8 @@ from matplotlib.image import imread
 
 from jitterloop.analysis.figures import delay_figure, ise_boxplots, paper_figures, parameters_figure, signals_figure
 from jitterloop.plant.lti import preset
-from jitterloop.services.experiment import Scenario, run_inproc
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
 
 
 def assert_shows_data(path, min_colours=8):

@@ -20,10 +20,10 @@ from jitterloop.plant.arx import arx_model
 from jitterloop.plant.discretize import discretize
 from jitterloop.plant.lti import preset
 from jitterloop.plant.rls import rls_init
-from jitterloop.services.experiment import LINKS, Scenario, build_nodes
-from jitterloop.services.inproc import InProcessRuntime
-from jitterloop.services.pole_placement import design, design_spec
-from jitterloop.services.wiring import Wiring
+from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.nodes.pole_placement import design, design_spec
+from jitterloop.services.loop.wiring import Wiring
 
 
 class _Discrete:

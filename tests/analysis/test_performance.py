@@ -17,7 +17,8 @@ from jitterloop.analysis.performance import (
 )
 from jitterloop.analysis.runlog import RunLog
 from jitterloop.plant.lti import plant_from_tf, preset
-from jitterloop.services.experiment import Scenario, run_inproc
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
 
 
 @pytest.fixture(scope="module")

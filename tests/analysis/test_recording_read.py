@@ -13,10 +13,11 @@ from jitterloop.analysis.convergence import convergence, theory_params
 from jitterloop.analysis.metrics import run_metrics
 from jitterloop.analysis.recording import RecordingError, analyze_recording, read_recording, runlogs
 from jitterloop.services.cli import main
-from jitterloop.services.cli_record import bench_analyze
-from jitterloop.services.experiment import Scenario, build_loop, run_inproc
-from jitterloop.services.inproc import InProcessRuntime
-from jitterloop.services.recording import RecordingWriter
+from jitterloop.services.studies.bench_analyze import bench_analyze
+from jitterloop.services.loop.scenario import Scenario, build_loop
+from jitterloop.services.studies.experiment import run_inproc
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.runtime.recording import RecordingWriter
 
 SCENARIO = Scenario("second", "rd75", 2, 0)
 

@@ -11,8 +11,8 @@ from matplotlib.image import imread
 from jitterloop.analysis.paper import DELAYS, PAPER_ISE, PAPER_PARAMS, PAPER_THEORY
 from jitterloop.analysis.report import check_runs, load_runs
 from jitterloop.services.cli import main
-from jitterloop.services.cli_report import rerun_row
-from jitterloop.services.reproduce import reproduce
+from jitterloop.services.cli.report import rerun_row
+from jitterloop.services.studies.reproduce import reproduce
 
 
 @pytest.fixture(scope="module")

@@ -23,8 +23,10 @@ from jitterloop.analysis.sweep import (
 )
 from jitterloop.plant.lti import preset
 from jitterloop.services.cli import main
-from jitterloop.services.cli_sweep import parse_bounds, run_point
-from jitterloop.services.experiment import Scenario, run_inproc
+from jitterloop.services.cli.sweep import parse_bounds
+from jitterloop.services.studies.sweep import run_point
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
 
 
 def test_rule_of_thumb_contains_the_papers_periods_as_upper_limits():

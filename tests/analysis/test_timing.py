@@ -1,10 +1,10 @@
 """Timing read from a recording: zero on the virtual clock, where every stamp is the emulated time."""
 
 from jitterloop.analysis.timing import wall_clock_timing
-from jitterloop.services.experiment import Scenario, build_loop
-from jitterloop.services.inproc import InProcessRuntime
-from jitterloop.services.recording import RecordingWriter
-from jitterloop.services.service import recording_metadata
+from jitterloop.services.loop.scenario import Scenario, build_loop
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.runtime.recording import RecordingWriter
+from jitterloop.services.deploy.service import recording_metadata
 
 
 def test_virtual_clock_recording_has_no_jitter_and_no_delivery_error(tmp_path):

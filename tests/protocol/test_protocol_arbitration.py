@@ -6,8 +6,6 @@ import random
 import pytest
 
 import jitterloop.protocol.arbitration
-
-from jitterloop import protocol
 from jitterloop.protocol.arbitration import arbitrate, arbitration_key
 from jitterloop.protocol.frame import CanFrame
 from jitterloop.protocol.stuffing import frame_bits

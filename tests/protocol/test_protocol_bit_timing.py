@@ -7,8 +7,6 @@ import random
 import pytest
 
 import jitterloop.protocol.bit_timing
-
-from jitterloop import protocol
 from jitterloop.protocol.bit_timing import (
     ERROR_FRAME_BITS,
     VALID_BITRATES,

@@ -10,8 +10,6 @@ import cantools
 import pytest
 
 import jitterloop.protocol.codec
-
-from jitterloop import protocol
 from jitterloop.protocol.codec import (
     ACTUATION_IDS,
     BACKGROUND_IDS,

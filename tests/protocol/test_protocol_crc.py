@@ -6,8 +6,6 @@ import random
 import pytest
 
 import jitterloop.protocol.crc
-
-from jitterloop import protocol
 from jitterloop.protocol.crc import crc15, crc15_int
 
 # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1, leading term included.

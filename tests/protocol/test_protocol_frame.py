@@ -6,8 +6,6 @@ import doctest
 import pytest
 
 import jitterloop.protocol.frame
-
-from jitterloop import protocol
 from jitterloop.protocol.frame import CanFrame, FrameError
 
 

@@ -6,8 +6,6 @@ import doctest
 import pytest
 
 import jitterloop.protocol.keys
-
-from jitterloop import protocol
 from jitterloop.protocol.keys import KeyExprError, Keys, validate_chunk, validate_prefix
 
 

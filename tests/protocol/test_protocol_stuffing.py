@@ -6,8 +6,6 @@ import random
 import pytest
 
 import jitterloop.protocol.stuffing
-
-from jitterloop import protocol
 from jitterloop.protocol.crc import crc15
 from jitterloop.protocol.frame import CanFrame
 from jitterloop.protocol.stuffing import (

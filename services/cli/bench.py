@@ -1,0 +1,28 @@
+"""``jitterloop bench``: measured speed, as medians and ratios against the in-process baseline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+__all__ = ["register"]
+
+
+def _cmd_bench(args) -> int:
+    from jitterloop.services.studies.bench import run_benchmarks
+
+    run_benchmarks(quick=args.quick, only=args.only, out=args.json)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop bench``."""
+    p = subparsers.add_parser(
+        "bench", help="benchmarks: medians and ratios against the in-process baseline",
+        description="Measure speed (medians over repetitions; distributed runs also as a ratio to in process). "
+                    "Benchmarks: run, inproc100, zenoh1, wall, analyze, sweep, diagnose.",
+    )
+    p.add_argument("--quick", action="store_true", help="fewer repetitions and smaller sizes (a smoke run)")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
+    p.add_argument("--json", type=Path, default=None, help="also write the results to this JSON file")
+    p.set_defaults(func=_cmd_bench)

@@ -1,0 +1,140 @@
+"""``jitterloop diagnose`` and ``jitterloop make-cases``.
+
+``diagnose DATA --model MODEL.toml --json OUT.json [--plot OUT.png] [--rrd OUT.rrd]``
+replays the recorded input through the nominal model, locates and names the
+mismatch and writes the ``OUT.json`` contract of :mod:`jitterloop.analysis.diagnose.result`.
+``make-cases DIR`` writes the seeded concealed-effect data sets.
+User errors (a missing file, a missing column, a non-uniform time column)
+exit with status 2 and one line naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from jitterloop.services.cli.common import CliError
+
+__all__ = ["register"]
+
+
+def _progress(total: int, desc: str, quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="step", leave=False, file=sys.stderr)
+
+    def tick(name):
+        bar.set_postfix_str(name)
+        bar.update(1)
+
+    return tick, bar
+
+
+def _cmd_diagnose(args) -> int:
+    from jitterloop.analysis.diagnose import DEFAULT_CANDIDATES, diagnose, load_data, load_model
+
+    for flag, p in (("--json", args.json), ("--plot", args.plot), ("--rrd", args.rrd)):
+        if p is not None and not p.parent.exists():
+            raise CliError(f"{flag} {p}: folder {p.parent} does not exist")
+    data = load_data(args.data, time=args.time, input=args.input, output=args.output)
+    model = load_model(args.model)
+    cands = DEFAULT_CANDIDATES if not args.candidates else tuple(c.strip() for c in args.candidates.split(","))
+    tick, bar = _progress(len(cands), "diagnose", args.quiet)
+    try:
+        d = diagnose(data, model, candidates=cands, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    args.json.write_text(d.to_json() + "\n")
+    if args.plot is not None:
+        from jitterloop.analysis.diagnose.plot import plot_diagnosis
+
+        plot_diagnosis(d, args.plot)
+    if args.rrd is not None:
+        from jitterloop.analysis.diagnose.rerun_view import write_rrd
+
+        write_rrd(d, args.rrd)
+    if not args.quiet:
+        print(f"{d.effect}: fit {d.fit_before:.1f} % -> {d.fit_after:.1f} % (held-out half)")
+        print(d.explanation)
+    return 0
+
+
+def _cmd_make_cases(args) -> int:
+    from jitterloop.analysis.diagnose.cases import CASE_EFFECTS, PLANTS, make_cases
+
+    if args.seeds < 1:
+        raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
+    effects = CASE_EFFECTS if not args.effects else tuple(e.strip() for e in args.effects.split(","))
+    bad = [e for e in effects if e not in CASE_EFFECTS]
+    if bad:
+        raise CliError(f"--effects: unknown effect(s) {', '.join(bad)}; valid: {', '.join(CASE_EFFECTS)}")
+    plants = tuple(PLANTS) if not args.plants else tuple(p.strip() for p in args.plants.split(","))
+    bad = [p for p in plants if p not in PLANTS]
+    if bad:
+        raise CliError(f"--plants: unknown plant(s) {', '.join(bad)}; valid: {', '.join(PLANTS)}")
+    loops = ("open", "closed") if args.loop == "both" else (args.loop,)
+    out = Path(args.dir)
+    if out.exists() and any(out.iterdir()):
+        raise CliError(f"{out}: folder exists and is not empty (nothing was overwritten)")
+    total = args.seeds * len(effects) * len(plants) * len(loops)
+    tick, bar = _progress(total, "make-cases", args.quiet)
+    try:
+        dirs = make_cases(out, seeds=range(args.seeds), effects=effects, plants=plants, loops=loops, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(f"{len(dirs)} cases in {out} (each: data.csv, model.toml, truth.json)")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``diagnose`` and ``make-cases`` to the ``jitterloop`` parser."""
+    from jitterloop.plant.effects import VOCABULARY
+
+    p = subparsers.add_parser(
+        "diagnose",
+        help="locate and name the physics a nominal model leaves out, model it, show the fit improve",
+        description=(
+            "Replay the recorded input through the nominal model (MODEL.toml), study the residual (where in "
+            "time, against u, du, sign(u), |u|, the output level and velocity, the sampling grid; resid-style "
+            "whiteness and independence tests), fit every candidate effect by least squares on the simulation "
+            "error, choose on the held-out half with a parameter penalty, and write OUT.json. "
+            f"Effects: {', '.join(VOCABULARY)}."
+        ),
+        epilog=(
+            "DATA: a CSV with a header row and columns t (uniform, seconds), u, y [, r], one row per sample; "
+            "or a project .mcap recording (controller channel: t_sample, u, y, r; metadata h). MODEL.toml: [plant] num = [...], den = [...] "
+            "(s-domain, highest power first), input_delay = seconds (optional). Exit status 2 on bad input."
+        ),
+    )
+    p.add_argument("data", type=Path, metavar="DATA", help="CSV (t,u,y[,r]) or .mcap recording")
+    p.add_argument("--model", type=Path, required=True, metavar="MODEL.toml", help="nominal continuous-time model")
+    p.add_argument("--json", type=Path, required=True, metavar="OUT.json", help="where to write the result")
+    p.add_argument("--plot", type=Path, default=None, metavar="OUT.png", help="before/after figure")
+    p.add_argument("--rrd", type=Path, default=None, metavar="OUT.rrd", help="Rerun recording of the diagnosis")
+    p.add_argument("--time", default="t", metavar="COL", help="name of the time column (default t)")
+    p.add_argument("--input", default="u", metavar="COL", help="name of the input column (default u)")
+    p.add_argument("--output", default="y", metavar="COL", help="name of the output column (default y)")
+    p.add_argument("--candidates", default=None, metavar="LIST",
+                   help="comma-separated effects to try (default: all)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    p.set_defaults(func=_cmd_diagnose)
+
+    p = subparsers.add_parser(
+        "make-cases",
+        help="write seeded concealed-effect data sets (data.csv, model.toml, truth.json per case)",
+        description=(
+            "Every effect of the vocabulary (and none) on several plants, open and closed loop, with noise "
+            "comparable to the effect, so that the nominal model still fits about 80-98 %."
+        ),
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="output folder (must be new or empty)")
+    p.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 (default 1)")
+    p.add_argument("--effects", default=None, metavar="LIST", help="comma-separated effects (default: all)")
+    p.add_argument("--plants", default=None, metavar="LIST", help="comma-separated plants (default: all)")
+    p.add_argument("--loop", choices=("open", "closed", "both"), default="both", help="loop mode (default both)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_make_cases)

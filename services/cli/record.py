@@ -1,0 +1,139 @@
+"""``jitterloop view`` and ``jitterloop analyze``: open and analyse saved recordings.
+
+* ``jitterloop view REC.rrd`` starts the Rerun viewer (``rerun REC.rrd``, the
+  ``rerun`` executable next to the running Python, else on ``PATH``) and waits
+  for it. Without a display (Linux with neither ``DISPLAY`` nor
+  ``WAYLAND_DISPLAY``) it says how to open the file elsewhere and exits 1.
+  ``--print`` shows ``rerun rrd print`` of the file instead.
+* ``jitterloop analyze REC.mcap [--json]``: ISE (sampled and continuous, as
+  :func:`jitterloop.analysis.metrics.run_metrics`), final parameters and their
+  convergence (:mod:`jitterloop.analysis.convergence`), from the file alone
+  (:func:`jitterloop.analysis.recording.analyze_recording`). Warnings (a truncated or
+  damaged file) go to stderr and into the JSON.
+
+The ``analyze`` benchmark is :mod:`jitterloop.services.studies.bench_analyze`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from jitterloop.analysis.recording import analyze_recording
+
+from jitterloop.services.cli.common import CliError
+
+__all__ = ["register", "rerun_executable", "has_display", "analyze_text"]
+
+
+def rerun_executable() -> str:
+    """Path of the ``rerun`` CLI: next to ``sys.executable``, else on ``PATH``."""
+    here = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    if here.exists():
+        return str(here)
+    found = shutil.which("rerun")
+    if found is None:
+        raise CliError("the rerun executable was not found next to Python nor on PATH: "
+                       "install rerun-sdk 0.41 (pip install 'rerun-sdk>=0.41,<0.42')")
+    return found
+
+
+def has_display(environ=None) -> bool:
+    """Whether a GUI can open here (on Linux: ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set)."""
+    env = os.environ if environ is None else environ
+    if sys.platform.startswith("linux"):
+        return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def _cmd_view(args) -> int:
+    path = Path(args.recording)
+    if not path.is_file():
+        raise CliError(f"no recording {path}")
+    rerun = rerun_executable()
+    if args.print:
+        proc = subprocess.run([rerun, "rrd", "print", *(["-v"] * args.verbose), str(path)])
+        return proc.returncode
+    if not has_display():
+        print(
+            f"jitterloop view: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the viewer cannot open.\n"
+            f"  - on a machine with a display: pip install 'rerun-sdk>=0.41,<0.42' and run: rerun {path.name}\n"
+            f"  - or serve it to a browser from here: {rerun} {path} --web-viewer  (then open the address it prints)\n"
+            f"  - or see the contents here: jitterloop view --print {path}",
+            file=sys.stderr,
+        )
+        return 1
+    return subprocess.call([rerun, str(path)])
+
+
+def _fmt(x, spec: str = ".6g") -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "-"
+    return format(x, spec) if isinstance(x, (int, float)) else str(x)
+
+
+def analyze_text(result) -> str:
+    """The human-readable table of an :class:`jitterloop.analysis.recording.RecordingAnalysis`."""
+    md, m, log = result.metadata, result.metrics, result.log
+    state = "TRUNCATED (read up to its last complete chunk)" if result.truncated else "complete"
+    lines = [
+        f"recording  {result.path}  ({state})",
+        "run        " + "  ".join(f"{k} {md[k]}" for k in ("plant", "delay", "model", "seed", "h") if k in md)
+        + f"  samples {log.k.size}",
+        "",
+        f"ISE (sampled, the paper's)   {_fmt(m.ise)}",
+        f"ISE (continuous)             {_fmt(m.ise_continuous)}",
+        f"diverged                     {'yes' if m.diverged else 'no'}   (max |y| {_fmt(m.max_abs_y, '.4g')})",
+        "",
+        f"parameter convergence: band {result.convergence.rtol:g} |ref| + {result.convergence.atol:g}",
+        f"{'param':<6} {'final':>12} {'k_final':>8} {'t_final':>9} {'theory':>12} {'k_theory':>9}",
+    ]
+    for p in result.convergence.params:
+        th, kt = (p.theory, p.k_theory) if result.has_theory else (None, None)
+        lines.append(f"{p.name:<6} {_fmt(p.final):>12} {p.k_final:>8d} {_fmt(p.t_final, '.2f'):>9} "
+                     f"{_fmt(th):>12} {_fmt(kt):>9}")
+    return "\n".join(lines)
+
+
+def _cmd_analyze(args) -> int:
+    path = Path(args.recording)
+    if not path.is_file():
+        raise CliError(f"no recording {path}")
+    result = analyze_recording(path)
+    for w in result.warnings:
+        print(f"jitterloop analyze: warning: {w}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result.to_json(), allow_nan=False))
+    else:
+        print(analyze_text(result))
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``view`` and ``analyze`` to the ``jitterloop`` parser."""
+    p = subparsers.add_parser(
+        "view", help="open a Rerun recording (.rrd) in the Rerun viewer",
+        description="Start the Rerun viewer on a saved recording (rerun REC.rrd). Without a display, "
+                    "say how to open it elsewhere; --print shows `rerun rrd print` of it instead.",
+    )
+    p.add_argument("recording", metavar="REC.rrd", help="the .rrd file")
+    p.add_argument("--print", action="store_true", help="print the file's contents (rerun rrd print) instead")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="with --print: more detail (-v, -vv, -vvv)")
+    p.set_defaults(func=_cmd_view)
+
+    p = subparsers.add_parser(
+        "analyze", help="ISE, parameters and their convergence from one MCAP recording",
+        description="Read REC.mcap (a truncated file is read up to its last complete chunk, with a warning) "
+                    "and report the sampled and continuous ISE, the final parameter estimates and, per "
+                    "parameter, the sample from which it stays within 5 %% + 0.005 of its final value.",
+    )
+    p.add_argument("recording", metavar="REC.mcap", help="the .mcap file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_analyze)

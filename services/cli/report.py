@@ -1,0 +1,63 @@
+"""``jitterloop report RUN_DIR``: the Markdown report with Tables 1-5, figures 3-12 and box plots.
+
+See :mod:`jitterloop.analysis.report`. The per-sample data come from each run's
+recording; rows without one (older report.json files) are re-run in process
+(:func:`rerun_row`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from jitterloop.analysis.report import load_runs, read_report_json, write_report
+from jitterloop.analysis.runlog import RunLog
+
+from jitterloop.services.cli.common import CliError
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
+
+__all__ = ["rerun_row", "register"]
+
+
+def rerun_row(row: dict) -> RunLog:
+    """Re-run one report.json row (plant, delay, model, seed) in process."""
+    return run_inproc(Scenario(row["plant"], row["delay"], int(row["model"]), int(row["seed"])))
+
+
+def _cmd_report(args) -> int:
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "report.json").is_file():
+        raise CliError(f"{run_dir / 'report.json'} does not exist: run 'jitterloop reproduce --out {run_dir}' first")
+    t0 = time.perf_counter()
+    select = None
+    if args.figures_only:
+        seeds = sorted({int(r["seed"]) for r in read_report_json(run_dir)["runs"]})
+        seed = args.seed if args.seed is not None else (seeds[0] if seeds else 0)
+        select = lambda row: int(row["seed"]) == seed  # noqa: E731
+    logs = load_runs(run_dir, rerun_row, select=select, jobs=args.jobs or 1)
+    rep = write_report(run_dir, logs, figure_seed=args.seed, provenance=f"{len(logs)} runs read from their recordings")
+    print(f"{rep.markdown}: {rep.n_runs} runs, {len(rep.figures)} figures under {run_dir / 'figures'} "
+          f"in {time.perf_counter() - t0:.1f} s")
+    if rep.mismatches:
+        print(f"warning: {len(rep.mismatches)} re-runs disagree with report.json (see the report)")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop report``."""
+    p = subparsers.add_parser(
+        "report",
+        help="write RUN_DIR/report.md: Tables 1-5 beside the paper, figures 3-12, ISE box plots",
+        description=(
+            "Read RUN_DIR/report.json (from 'jitterloop reproduce') and write RUN_DIR/report.md with the paper's "
+            "Tables 1-5 beside ours, figures 3-12 and Monte Carlo box plots under RUN_DIR/figures/, and "
+            "step-response and convergence tables. Per-sample data are read from each run's MCAP recording."
+        ),
+    )
+    p.add_argument("run_dir", type=Path, help="folder holding report.json")
+    p.add_argument("--seed", type=int, default=None, help="seed of figures 3-12 (default: the smallest)")
+    p.add_argument("--figures-only", action="store_true",
+                   help="load only the figures' seed (the step-response and convergence tables then cover that seed)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes for re-runs of rows without a recording (default 1)")
+    p.set_defaults(func=_cmd_report)

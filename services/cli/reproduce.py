@@ -1,0 +1,61 @@
+"""``jitterloop reproduce``: the paper's 16 runs over many seeds, Tables 1-5 and the report."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+
+__all__ = ["register"]
+
+
+def _cmd_reproduce(args) -> int:
+    from jitterloop.analysis.report import load_runs, write_report
+
+    from jitterloop.services.studies.reproduce import reproduce
+
+    if args.seeds < 1:
+        raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
+    if args.transport == "zenoh" and args.no_record:
+        raise CliError("--no-record: the zenoh transport always records (its numbers are read from the recordings)")
+    out = fresh_dir(args.out or default_out("reproduce"))
+    t0 = time.perf_counter()
+    report = reproduce(args.seeds, out, jobs=args.jobs, progress=not args.quiet, transport=args.transport,
+                       record=not args.no_record, rrd_all=args.rrd_all)
+    t_runs = time.perf_counter() - t0
+    print(report["summary_text"])
+    print(f"\n{len(report['runs'])} runs ({args.transport}) in {t_runs:.1f} s; report: {out / 'report.json'}")
+    if not args.no_report and not args.no_record:
+        logs = load_runs(out, select=lambda row: int(row["seed"]) == 0)
+        rep = write_report(out, logs, figure_seed=0, provenance=f"{len(logs)} runs (seed 0) read from their recordings")
+        print(f"Markdown report: {rep.markdown} ({len(rep.figures)} figures) in {time.perf_counter() - t0 - t_runs:.1f} s")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop reproduce``."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="run the paper's 16 experiments over many seeds and print Tables 1-5 beside the paper's",
+        description=(
+            "Run 2 plants x 4 delay sequences (ref, rd75, rd100, gam) x 2 models over N seeds as Zenoh "
+            "services (or in process), record every run (OUT/recordings/*.mcap and *.rrd), write "
+            "OUT/report.json, print the paper's Tables 1-5 beside ours (median and min-max over seeds) "
+            "and write OUT/report.md with figures 3-12 and box plots."
+        ),
+    )
+    p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/reproduce-TIMESTAMP); must be new or empty")
+    p.add_argument(
+        "--transport", choices=("zenoh", "inproc"), default="zenoh",
+        help="how the nodes talk: zenoh = each node and the recorder its own process over Zenoh, virtual clock "
+             "(default); inproc = one process, direct calls (same numbers, faster)",
+    )
+    p.add_argument("--no-record", action="store_true", help="inproc only: write no recordings (and no Markdown report)")
+    p.add_argument("--rrd-all", action="store_true",
+                   help="inproc only: a Rerun .rrd for every run (default: for seed 0; every run has its MCAP)")
+    p.add_argument("--no-report", action="store_true", help="skip the Markdown report and figures at the end")
+    p.add_argument("--jobs", type=int, default=None, help="parallel workers or service stacks (default: one per core)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_reproduce)

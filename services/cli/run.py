@@ -1,0 +1,115 @@
+"""``jitterloop run``: one experiment as Zenoh services on a virtual or a wall clock, recorded."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+
+__all__ = ["register"]
+
+
+def _cmd_run(args) -> int:
+    import json
+
+    from jitterloop.analysis.metrics import run_metrics
+    from jitterloop.analysis.recording import read_recording, runlogs
+
+    from jitterloop.analysis.timing import wall_clock_timing
+    from jitterloop.services.loop.scenario import Scenario
+    from jitterloop.services.deploy.launcher import run_stacks
+
+    if not args.speed > 0:
+        raise CliError(f"--speed: expected a number > 0, got {args.speed}")
+    if args.shared_bus:
+        return _run_shared_bus(args)
+    scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
+                        delay_file=args.delay_file, bitrate=args.bitrate)
+    scenario.profile()  # a bad delay profile fails here, before any service starts
+    out = fresh_dir(args.out or default_out("run"))
+    sim = scenario.n_samples * scenario.period
+    if args.clock == "wall":
+        print(f"wall clock at {args.speed:g}x: {sim:.1f} s of plant time in about {sim / args.speed:.1f} s", flush=True)
+    t0 = time.perf_counter()
+    done = run_stacks([scenario], out / "recordings", out / "services", jobs=1, clock=args.clock, speed=args.speed)
+    mcap = Path(done[0][2]["mcap"])
+    log = runlogs(read_recording(mcap))
+    m = run_metrics(log, scenario.preset)
+    summary = {"recording": str(mcap), "ise": m.ise, "ise_continuous": m.ise_continuous, "diverged": m.diverged,
+               "params": m.params, "wall_s": time.perf_counter() - t0}
+    if args.clock == "wall":
+        summary["timing"] = wall_clock_timing(mcap, args.speed)
+    (out / "run.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+def _run_shared_bus(args) -> int:
+    import json
+
+    import numpy as np
+
+    from jitterloop.analysis.metrics import run_metrics
+
+    from jitterloop.services.loop.scenario import Scenario
+    from jitterloop.services.runtime.recording import RecordingWriter
+    from jitterloop.services.deploy.service import recording_metadata
+    from jitterloop.services.studies.shared_bus import DEFAULT_BACKGROUND, run_shared_bus
+
+    if args.clock != "virtual":
+        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall)")
+    loops = [Scenario("first", args.delay, args.model, args.seed, n_samples=args.samples, loop="l1",
+                      bitrate=args.bitrate, delay_file=args.delay_file),
+             Scenario("second", args.delay, args.model, args.seed, n_samples=args.samples, loop="l2",
+                      bitrate=args.bitrate, delay_file=args.delay_file)]
+    for sc in loops:
+        sc.profile()
+    out = fresh_dir(args.out or default_out("run"))
+    (out / "recordings").mkdir(parents=True)
+    meta = recording_metadata(loops[0], 0, "virtual", 1.0)
+    meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order} for sc in loops}
+    mcap = out / "recordings" / "shared-bus.mcap"
+    with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
+        run = run_shared_bus(loops, DEFAULT_BACKGROUND, bitrate=args.bitrate, seed=args.seed, on_telemetry=writer.add)
+    summary = {"recording": str(mcap), "bus": dict(run.stats), "loops": {}}
+    for sc in loops:
+        log = run[sc.loop]
+        m = run_metrics(log, sc.preset)
+        injected = sc.profile().sequence(sc.n_samples, sc.seed)
+        mac = log.tau - injected[: log.tau.size]
+        summary["loops"][sc.loop] = {
+            "plant": sc.plant, "ise": m.ise, "diverged": m.diverged, "params": m.params,
+            "mac_delay_mean_ms": float(np.nanmean(mac) * 1e3), "mac_delay_max_ms": float(np.nanmax(mac) * 1e3),
+        }
+    (out / "run.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop run``."""
+    p = subparsers.add_parser(
+        "run",
+        help="run one experiment as Zenoh services on a virtual or a wall clock, recorded",
+        description=(
+            "Run one scenario of the loop with every node and the recorder in its own process over Zenoh. "
+            "--clock wall puts the nodes on real timers scaled by --speed (10: the 232 s first-order test in "
+            "about 23 s), so OS and Zenoh timing lands in the recording; the summary adds sampling jitter and "
+            "frame-delivery error (p50/p99, wall-clock ms). Writes OUT/recordings/*.mcap|.rrd and OUT/run.json."
+        ),
+    )
+    p.add_argument("--plant", choices=("first", "second"), default="first", help="plant preset (default first)")
+    p.add_argument("--delay", default="ref", help="delay profile: ref, rd75, rd100, gam, file (default ref)")
+    p.add_argument("--delay-file", default=None, help="CSV with a 'tau' column (seconds) for --delay file")
+    p.add_argument("--model", type=int, choices=(1, 2), default=1, help="1: ignores the delay; 2: fractional dead-time")
+    p.add_argument("--seed", type=int, default=0, help="seed of the delay sequence (default 0)")
+    p.add_argument("--samples", type=int, default=83, help="number of samples (default 83)")
+    p.add_argument("--bitrate", type=int, default=500_000, help="CAN bitrate: 125000, 250000, 500000 or 1000000")
+    p.add_argument("--clock", choices=("virtual", "wall"), default="virtual", help="virtual (default) or wall")
+    p.add_argument("--speed", type=float, default=1.0, help="wall clock: simulated seconds per wall second (default 1)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/run-TIMESTAMP)")
+    p.add_argument("--shared-bus", action="store_true",
+                   help="the first- and second-order loops on one bus with background traffic (in process), "
+                        "both recorded in one file")
+    p.set_defaults(func=_cmd_run)

@@ -1,0 +1,34 @@
+"""``jitterloop service NAME --config FILE``: one service of the distributed loop in this process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+__all__ = ["register"]
+
+
+def _cmd_service(args) -> int:
+    from jitterloop.services.deploy.service import run_service
+    from jitterloop.services.deploy.service_config import load_service_config
+
+    config = load_service_config(args.config)
+    return run_service(args.name, config)
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop service``."""
+    from jitterloop.services.deploy.service_config import SERVICES
+
+    p = subparsers.add_parser(
+        "service",
+        help="run one service (router, sensor, bus, controller, actuator, plant, recorder, coordinator) in this process",
+        description=(
+            "Start one service of the distributed loop on its own Zenoh session, configured by a TOML file "
+            "(see services/deploy/service_config.py and compose.yaml). Node services serve runs until the "
+            "coordinator ends the campaign; the coordinator runs the file's [run] scenarios."
+        ),
+    )
+    p.add_argument("name", choices=SERVICES, help="which service")
+    p.add_argument("--config", required=True, type=Path, help="service configuration file (TOML)")
+    p.set_defaults(func=_cmd_service)

@@ -1,0 +1,122 @@
+"""``jitterloop sweep``: degradation curves over the delay bound and the sampling period.
+
+See :mod:`jitterloop.analysis.sweep` for what is swept and why; this module maps the
+command line to it; the runner is :func:`jitterloop.services.studies.sweep.run_point`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from jitterloop.analysis.sweep import (
+    DEFAULT_BOUNDS,
+    format_sweep,
+    plot_sweep,
+    run_sweep,
+    summarize_sweep,
+    sweep_points,
+    write_sweep_json,
+)
+
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+from jitterloop.services.studies.sweep import run_point
+
+__all__ = ["parse_bounds", "register"]
+
+
+def parse_bounds(text: str) -> tuple[float, ...]:
+    """``"0:1:0.1"`` (start:stop:step, stop included) or ``"0,0.5,1"``.
+
+    Examples
+    --------
+    >>> parse_bounds("0:0.3:0.1")
+    (0.0, 0.1, 0.2, 0.3)
+    >>> parse_bounds("0.25, 1")
+    (0.25, 1.0)
+    """
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if step <= 0:
+                raise ValueError
+            n = int(round((stop - start) / step))
+            values = tuple(round(start + i * step, 10) for i in range(n + 1))
+        else:
+            values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected START:STOP:STEP or a comma-separated list of fractions of h, got {text!r}"
+        ) from None
+    if not values or any(not 0.0 <= v <= 1.0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected delay bounds in [0, 1] (fractions of h), got {text!r}")
+    return values
+
+
+def _csv(kind):
+    def parse(text):
+        try:
+            return tuple(kind(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}") from None
+
+    return parse
+
+
+def _cmd_sweep(args) -> int:
+    for p in args.plants:
+        if p not in ("first", "second"):
+            raise CliError(f"--plants: unknown plant {p!r}; valid plants: first, second")
+    for m in args.models:
+        if m not in (1, 2):
+            raise CliError(f"--models: unknown model {m!r}; valid models: 1, 2")
+    if args.seeds < 1:
+        raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
+    if not 0.0 <= args.period_bound <= 1.0:
+        raise CliError(f"--period-bound: expected a fraction of h in [0, 1], got {args.period_bound}")
+    out = fresh_dir(args.out or default_out("sweep"))
+    points = sweep_points(args.plants, args.models, range(args.seeds), args.bounds, args.periods, args.period_bound, args.basis)
+    t0 = time.perf_counter()
+    results = run_sweep(points, run_point, jobs=args.jobs, progress=not args.quiet)
+    elapsed = time.perf_counter() - t0
+    cells = summarize_sweep(results)
+    out.mkdir(parents=True, exist_ok=True)
+    config = {
+        "plants": list(args.plants), "models": list(args.models), "seeds": args.seeds, "bounds": list(args.bounds),
+        "periods": args.periods, "period_bound": args.period_bound, "basis": args.basis, "runs": len(points),
+        "elapsed_s": elapsed, "runtime": "inproc",
+    }
+    write_sweep_json(results, cells, out / "sweep.json", config)
+    plot_sweep(cells, out / "sweep.png")
+    print(format_sweep(cells))
+    print(f"\n{len(points)} runs in {elapsed:.1f} s; {out / 'sweep.json'}, {out / 'sweep.png'}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop sweep``."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants",
+        description=(
+            "Run the paper's loop with a uniform delay ref + U(0, b h) for each bound b at the paper's h, "
+            "and across the rule-of-thumb interval of h at one bound, for every plant, model and seed; "
+            "print the ISE table, write OUT/sweep.json and OUT/sweep.png."
+        ),
+    )
+    p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
+    p.add_argument("--models", type=_csv(int), default=(1, 2), help="comma-separated (default 1,2)")
+    p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
+    p.add_argument("--bounds", type=parse_bounds, default=DEFAULT_BOUNDS,
+                   help="delay bounds as fractions of h: START:STOP:STEP or a list (default 0:1:0.1)")
+    p.add_argument("--periods", type=int, default=7,
+                   help="number of sampling periods across the rule-of-thumb interval (default 7; 0: no period sweep)")
+    p.add_argument("--period-bound", type=float, default=1.0, help="delay bound of the period sweep (default 1.0)")
+    p.add_argument("--basis", choices=("design", "plant"), default="design",
+                   help="rule of thumb on the closed-loop design (default; gives the paper's h as the upper limit) "
+                        "or on the open-loop plant")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/sweep-TIMESTAMP); must be new or empty")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)

@@ -1,0 +1,190 @@
+"""Who may talk on the loop: Zenoh authentication and access control, SecOC keys,
+and the node options a service configuration turns on.
+
+**Zenoh** (zenoh 1.x, checked on eclipse-zenoh 1.10 with a Python router):
+the router authenticates every session by user name and password
+(``transport/auth/usrpwd``: a ``dictionary_file`` of ``user:password``
+lines on the router, ``user``/``password`` on each client; a session without
+valid credentials cannot connect at all) and applies an ``access_control``
+policy on ingress: only user ``sensor`` may ``put`` on the sample key
+``P/port/sensor/tx`` and only user ``controller`` on the actuation key
+``P/port/controller/tx`` (every other user is denied there; everything else is
+allowed, so clock, telemetry and liveliness traffic is unchanged). A denied
+put is dropped by the router: subscribers never see it.
+
+Each service logs in under its own name. With one credentials file shared by
+every container, a compromised service could read another's password: give
+each container only its own line (``JITTERLOOP_CREDENTIALS``) and the router
+the whole file for per-service secrets.
+
+**SecOC**: :func:`secoc_from_config` reads the key file the configuration
+names (:func:`jitterloop.protocol.secoc.load_key`).
+
+**Node options**: :func:`configured_factory` wraps
+:func:`jitterloop.services.runtime.distributed.make_factory`: it gives the sensor, controller and
+actuator the SecOC layer, the actuator its watchdog and the controller its
+checkpoint (restored when the checkpoint belongs to the same run).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+
+from jitterloop.protocol.secoc import SecOC, load_key
+
+from jitterloop.services.runtime.checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint, plant_state_from_json,
+                         plant_state_to_json, run_id)
+from jitterloop.services.runtime.distributed import make_factory
+
+__all__ = ["SecurityConfig", "acl_config", "router_cfg", "client_cfg", "read_credentials", "write_credentials",
+           "write_key_file", "secoc_from_config", "configure_node", "configured_factory", "PROTECTED_KEYS"]
+
+#: ``(node, port)`` of each protected key and the only user that may put on it.
+PROTECTED_KEYS = {("sensor", "tx"): "sensor", ("controller", "tx"): "controller"}
+
+
+@dataclass(frozen=True)
+class SecurityConfig:
+    """The ``[security]``, ``[actuator]`` and ``[controller]`` options of a service file.
+
+    Attributes
+    ----------
+    secoc : bool
+        Authenticate M1 and M2 (needs ``key_file``).
+    key_file : str, optional
+        SecOC key (hex).
+    credentials : str, optional
+        ``user:password`` lines; turns Zenoh authentication and access control on.
+    watchdog : float, optional
+        Actuator deadline in seconds (off: ``None``).
+    fail_safe : "hold" or float
+        Actuator fail-safe.
+    checkpoint_dir : str, optional
+        Where the controller (and the plant host) write their checkpoints (off: ``None``).
+    """
+
+    secoc: bool = False
+    key_file: str | None = None
+    credentials: str | None = None
+    watchdog: float | None = None
+    fail_safe: str | float = "hold"
+    checkpoint_dir: str | None = None
+
+
+def acl_config(prefix: str, users) -> dict:
+    """The router's ``access_control`` section for a loop under ``prefix``."""
+    users = sorted(set(users))
+    rules, subjects, policies = [], [], []
+    for (node, port), owner in sorted(PROTECTED_KEYS.items()):
+        others = [u for u in users if u != owner]
+        if not others:
+            continue
+        rid, sid = f"deny-put-{node}-{port}", f"not-{owner}"
+        rules.append({"id": rid, "permission": "deny", "flows": ["ingress"], "messages": ["put", "delete"],
+                      "key_exprs": [f"{prefix}/port/{node}/{port}"]})
+        subjects.append({"id": sid, "usernames": others})
+        policies.append({"rules": [rid], "subjects": [sid]})
+    return {"enabled": True, "default_permission": "allow", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def read_credentials(path) -> dict[str, str]:
+    """``user -> password`` from a ``user:password`` file."""
+    out = {}
+    for i, line in enumerate(Path(path).read_text().splitlines()):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        if ":" not in line:
+            raise ValueError(f"{path}: line {i + 1}: expected user:password")
+        user, pw = line.split(":", 1)
+        out[user.strip()] = pw.strip()
+    return out
+
+
+def write_credentials(path, users) -> Path:
+    """A fresh credentials file (random passwords, mode 0600); refuses to overwrite."""
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        for u in users:
+            fh.write(f"{u}:{secrets.token_hex(16)}\n")
+    return path
+
+
+def write_key_file(path) -> Path:
+    """A fresh random 128-bit SecOC key (hex, mode 0600); refuses to overwrite."""
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(secrets.token_hex(16) + "\n")
+    return path
+
+
+def router_cfg(security: SecurityConfig, prefix: str) -> tuple[str, ...]:
+    """``KEY:VALUE`` settings for the router's session (authentication and ACL)."""
+    if not security.credentials:
+        return ()
+    users = read_credentials(security.credentials)
+    return (f"transport/auth/usrpwd/dictionary_file:{json.dumps(str(security.credentials))}",
+            f"access_control:{json.dumps(acl_config(prefix, users))}")
+
+
+def client_cfg(security: SecurityConfig, service: str) -> tuple[str, ...]:
+    """``KEY:VALUE`` settings for ``service``'s client session (its credentials)."""
+    if not security.credentials:
+        return ()
+    users = read_credentials(security.credentials)
+    if service not in users:
+        raise ValueError(f"{security.credentials}: no credentials for service {service!r}")
+    return (f"transport/auth/usrpwd/user:{json.dumps(service)}",
+            f"transport/auth/usrpwd/password:{json.dumps(users[service])}")
+
+
+def secoc_from_config(security: SecurityConfig, codec=None) -> SecOC | None:
+    """The SecOC layer the configuration asks for (``None`` when off)."""
+    if not security.secoc:
+        return None
+    return SecOC(load_key(security.key_file), codec)
+
+
+def configure_node(node, setup: dict, security: SecurityConfig, secoc: SecOC | None = None):
+    """Give a freshly built node the protections ``security`` turns on; returns it."""
+    kind = getattr(node, "kind", None)
+    if secoc is not None and kind in ("sensor", "controller", "actuator"):
+        node.secoc = secoc
+    if kind == "actuator" and security.watchdog is not None:
+        node.configure_watchdog(security.watchdog, security.fail_safe)
+    if kind == "controller" and security.checkpoint_dir:
+        path = checkpoint_path(security.checkpoint_dir, node.name)
+        rid = run_id(setup)
+        restored = load_checkpoint(path, rid)
+        if restored is not None:
+            node.state = restored
+            node.restored = True
+        node.checkpoint = CheckpointWriter(path, rid)
+    if kind == "plant" and security.checkpoint_dir:
+        path = checkpoint_path(security.checkpoint_dir, node.name)
+        rid = run_id(setup)
+        restored = load_checkpoint(path, rid, plant_state_from_json, PLANT_FORMAT)
+        if restored is not None and restored.x.shape == node.sim.state.x.shape:
+            node.sim.state = restored
+            node.restored = True
+        node.checkpoint = CheckpointWriter(path, rid, encode=plant_state_to_json, fmt=PLANT_FORMAT)
+    return node
+
+
+def configured_factory(name: str, security: SecurityConfig, factory=None):
+    """``factory(setup) -> node`` for node ``name`` with ``security``'s protections."""
+    if factory is None:
+        factory = make_factory(name)
+    secoc = secoc_from_config(security)
+
+    def build(setup: dict):
+        return configure_node(factory(setup), setup, security, secoc)
+
+    return build

@@ -1,0 +1,224 @@
+"""``jitterloop service NAME --config FILE``: one service in its own process.
+
+``router`` is the Zenoh router of a deployment (compose runs it from our own
+image); ``sensor``, ``bus``, ``controller``, ``actuator`` and ``plant`` host their
+node (:class:`jitterloop.services.runtime.zenoh_runtime.NodeHost`); ``recorder`` writes every
+run's telemetry to MCAP and Rerun as it arrives; ``coordinator`` runs the
+configured scenarios (granting virtual time, or starting and stopping a
+wall-clock run) and tells every service to exit at the end.
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import zenoh
+
+from jitterloop.services.deploy.access_control import configured_factory
+from jitterloop.services.nodes.controller import ControllerConfig
+from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
+from jitterloop.services.loop.scenario import LINKS, Scenario
+from jitterloop.services.runtime.recording import RecordingWriter
+from jitterloop.services.deploy.router import run_router
+from jitterloop.services.deploy.service_config import ServiceConfig
+from jitterloop.services.runtime.wire import dumps, loads
+from jitterloop.services.runtime.zenoh_config import zenoh_config
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, LoopKeys, NodeHost, wait_matching
+
+__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata"]
+
+
+def recording_name(run: int, scenario: Scenario) -> str:
+    """File stem of a run's recording."""
+    return f"run{run:04d}-{scenario.plant}-{scenario.delay}-m{scenario.model}-s{scenario.seed}"
+
+
+def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -> dict:
+    """What a recording says about the run that made it (read by analysis)."""
+    return {
+        "run": run, "plant": scenario.plant, "delay": scenario.delay, "model": scenario.model,
+        "seed": scenario.seed, "h": scenario.period, "order": scenario.preset.plant.order,
+        "bitrate": scenario.bitrate, "loop": scenario.loop, "n_samples": scenario.n_samples,
+        "clock": clock, "speed": speed,
+        "half_period": ControllerConfig.half_period if scenario.half_period is None else scenario.half_period,
+    }
+
+
+class RecorderService:
+    """Writes each run's telemetry as it arrives; answers the coordinator's flush.
+
+    Records go to disk as they come (small MCAP chunks), so a crash of the
+    recorder loses at most the open chunk of the current run. An existing
+    file is never overwritten: the run is recorded under a new name.
+    """
+
+    def __init__(self, session, keys: LoopKeys, out: Path):
+        self.keys = keys
+        self.out = Path(out)
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._subs = [
+            session.declare_subscriber(keys.telemetry_all, lambda s: self._q.put(("tel", s.payload.to_bytes()))),
+            session.declare_subscriber(keys.setup, lambda s: self._q.put(("ctl", s.payload.to_bytes()))),
+        ]
+        self._report = session.declare_publisher(keys.report("recorder"))
+        self._token = session.liveliness().declare_token(keys.alive("recorder"))
+
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        wait_matching([self._report], time.monotonic() + timeout, "recorder")
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self._report.undeclare()
+        self._token.undeclare()
+
+    def _open(self, setup: dict) -> tuple[RecordingWriter, dict]:
+        self.out.mkdir(parents=True, exist_ok=True)
+        stem = setup.get("recording") or f"run{setup['run']:04d}"
+        for attempt in range(1000):
+            name = stem if attempt == 0 else f"{stem}.{attempt}"
+            mcap, rrd = self.out / f"{name}.mcap", self.out / f"{name}.rrd"
+            if not mcap.exists() and not rrd.exists():
+                break
+        scenario = Scenario(**setup["scenario"])
+        meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
+        return RecordingWriter(mcap, rrd, meta), {"mcap": str(mcap), "rrd": str(rrd)}
+
+    def serve(self) -> None:
+        """Record runs until the coordinator says ``exit``."""
+        self._report.put(dumps({"op": "hello", "node": "recorder"}))
+        writer = None
+        paths: dict = {}
+        run = None
+        count = 0
+        flush = None
+        ends: dict[str, int] = {}  # host instance -> end of its telemetry seen so far
+        got: dict[str, int] = {}  # host instance -> records received
+        early: list = []
+
+        def add(m: dict) -> None:
+            nonlocal count
+            for rec in m["recs"]:
+                writer.add(m["node"], rec)
+            count += len(m["recs"])
+            if m.get("inst") is not None:
+                ends[m["inst"]] = max(ends.get(m["inst"], 0), int(m.get("seq", 0)) + len(m["recs"]))
+                got[m["inst"]] = got.get(m["inst"], 0) + len(m["recs"])
+
+        while True:
+            kind, payload = self._q.get()
+            msg = loads(payload)
+            if kind == "tel":
+                if run is not None and msg.get("run") == run and writer is not None:
+                    add(msg)
+                elif run is None or msg.get("run", -1) > run:
+                    early.append(msg)  # telemetry that overtook its run's setup
+            else:
+                op = msg.get("op")
+                if msg.get("only") not in (None, "recorder"):
+                    continue  # a rejoin message for another host
+                if op == "exit":
+                    if writer is not None:
+                        writer.close()
+                    return
+                if op == "setup":
+                    if msg["run"] == run and msg.get("only") == "recorder":
+                        # a repeated rejoin setup (our ready was not seen): same file, answer again
+                        self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
+                        continue
+                    if writer is not None:
+                        writer.close()
+                    run, count, flush, ends, got = msg["run"], 0, None, {}, {}
+                    writer, paths = self._open(msg)
+                    for m in [m for m in early if m.get("run") == run]:
+                        add(m)
+                    early = [m for m in early if m.get("run", -1) > run]
+                    self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
+                elif op == "flush" and msg.get("run") == run:
+                    flush = msg.get("ends")
+                    if flush is None:  # a count only: wait for that many records
+                        flush = {None: int(msg["expected"])}
+            if flush is not None and writer is not None and all(
+                    (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
+                writer.close()
+                writer = None
+                # records the hosts sent in this run that this file does not hold: lost in transit, or sent
+                # before this recorder started (a restart: they are in the earlier file)
+                missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
+                if missing:
+                    print(f"recorder: run {run}: {missing} telemetry record(s) of this run are not in "
+                          f"{paths.get('mcap')}", file=sys.stderr, flush=True)
+                self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
+                                        "missing": missing, **paths}))
+                flush = None
+
+
+def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, speed: float, on_run=None,
+                 indices=None) -> list[dict]:
+    """Run scenarios on live hosts and a live recorder; returns each run's paths.
+
+    ``indices`` (default ``0, 1, ...``) number the recordings.
+    """
+    done = []
+    indices = list(range(len(scenarios))) if indices is None else list(indices)
+    # names this campaign in every setup, so a checkpoint (keyed by the setup's digest) of an earlier campaign
+    # with the same scenarios is never restored by a fresh node; a restarted host gets the same setup again
+    campaign = uuid.uuid4().hex
+    for run, scenario in enumerate(scenarios):
+        setup = scenario_setup(scenario, clock, speed)
+        setup["recording"] = recording_name(indices[run], scenario)
+        setup["campaign"] = campaign
+        coord.setup(run, setup)
+        if clock == "virtual":
+            n = coord.run_virtual(run)
+        else:
+            n = coord.run_wall(run, scenario.n_samples * scenario.period + 2 * scenario.period, speed)
+        coord.flush(run, n)
+        rec = coord.wait_recorded(run)
+        done.append(rec)
+        if on_run is not None:
+            on_run(run, scenario, rec)
+    return done
+
+
+def run_service(name: str, config: ServiceConfig) -> int:
+    """Open the service's session and serve until told to exit."""
+    if name == "router":
+        return run_router(config)
+    keys = LoopKeys(config.prefix)
+    with zenoh.open(zenoh_config(config.session_options(name))) as session:
+        if name in NODE_NAMES:
+            host = NodeHost(name, session, keys, LINKS, configured_factory(name, config.security), node_ports()[name])
+            try:
+                host.wait_ready(timeout=120)
+                host.serve()
+            except BaseException as exc:
+                host.report_error(exc)
+                raise
+            finally:
+                host.close()
+            return 0
+        if name == "recorder":
+            rec = RecorderService(session, keys, Path(config.out))
+            try:
+                rec.wait_ready(timeout=120)
+                rec.serve()
+            finally:
+                rec.close()
+            return 0
+        if name == "coordinator":
+            coord = Coordinator(session, keys, node_kinds(), LINKS, observers=("recorder",))
+            try:
+                coord.wait_hosts(timeout=120)
+                paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
+                                     on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
+                print(f"coordinator: {len(paths)} runs recorded under {config.out}", flush=True)
+            finally:
+                coord.exit()
+                coord.close()
+            return 0
+    raise ValueError(f"unknown service {name!r}")

@@ -1,0 +1,265 @@
+"""Service configuration files: one TOML file that every service reads.
+
+Every error names the field and the file, before any service starts::
+
+    prefix = "jitterloop"            # key prefix of the loop
+
+    [zenoh]                          # how each service opens its session
+    mode = "peer"                    # peer | client | router
+    connect = ["tcp/127.0.0.1:7447"]
+    listen = []                      # the service named in `listener` listens here
+    cfg = []                         # extra KEY:VALUE (JSON5) settings
+    listener = "coordinator"         # which service listens (peer mode, no router)
+
+    [run]                            # what the coordinator runs
+    clock = "virtual"                # virtual | wall
+    speed = 1.0                      # wall clock: simulated seconds per second
+    scenarios = [ { plant = "first", delay = "ref", model = 1, seed = 0 } ]
+
+    [recorder]
+    out = "runs/compose"             # recordings are written under this folder
+
+    [security]                       # optional (services/deploy/access_control.py, docs/reliability.md)
+    secoc = true                     # authenticate M1 and M2 (default: true when key_file is set)
+    key_file = "jitterloop.key"      # SecOC key, hex; relative to this file's folder
+    credentials = "users.txt"        # user:password lines: Zenoh auth + access control
+
+    [actuator]                       # optional
+    watchdog = 1.0                   # fail-safe after this many seconds without a valid command
+    fail_safe = "hold"               # "hold" the last value, or a safe value (a number)
+
+    [controller]                     # optional
+    checkpoint_dir = "runs/ckpt"     # the controller's and the plant host's checkpoints (restored after a restart)
+
+Environment variables override the file where a container needs it:
+``JITTERLOOP_PREFIX``, ``JITTERLOOP_CONNECT`` (comma-separated),
+``JITTERLOOP_LISTEN``, ``JITTERLOOP_MODE``, ``JITTERLOOP_OUT``, ``JITTERLOOP_KEY_FILE``,
+``JITTERLOOP_CREDENTIALS``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from jitterloop.plant.delays import DELAY_PROFILES
+from jitterloop.plant.lti import PRESETS
+from jitterloop.protocol.bit_timing import BitTiming
+from jitterloop.protocol.codec import LOOPS
+from jitterloop.protocol.keys import validate_prefix
+from jitterloop.protocol.secoc import load_key
+
+from jitterloop.services.deploy.access_control import SecurityConfig, client_cfg, read_credentials
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.runtime.zenoh_config import SessionOptions
+
+__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "SERVICES"]
+
+#: Every service ``jitterloop service NAME`` can start.
+SERVICES = ("sensor", "bus", "controller", "actuator", "plant", "recorder", "coordinator", "router")
+CLOCKS = ("virtual", "wall")
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message names the field and file."""
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """A parsed, validated service configuration."""
+
+    path: str
+    prefix: str = "jitterloop"
+    zenoh: SessionOptions = field(default_factory=SessionOptions)
+    listener: str = "coordinator"
+    clock: str = "virtual"
+    speed: float = 1.0
+    scenarios: tuple[Scenario, ...] = ()
+    out: str = "runs/service"
+    security: SecurityConfig = field(default_factory=SecurityConfig)
+
+    def session_options(self, service: str) -> SessionOptions:
+        """Options for ``service``: the listener listens, the others connect.
+
+        With ``[security] credentials``, each service logs in under its own name.
+        """
+        z = self.zenoh
+        cfg = z.cfg + (client_cfg(self.security, service) if service != "router" else ())
+        if z.mode == "peer" and service == self.listener:
+            return SessionOptions(z.mode, (), z.listen or z.connect, cfg, z.multicast)
+        return SessionOptions(z.mode, z.connect, () if z.mode != "router" else z.listen, cfg, z.multicast)
+
+
+def _err(path, field_name: str, what: str) -> ConfigError:
+    return ConfigError(f"{path}: field {field_name!r}: {what}")
+
+
+_SCENARIO_FIELDS = {f.name for f in fields(Scenario)}
+
+
+def _scenario(path, i: int, d) -> Scenario:
+    where = f"run.scenarios[{i}]"
+    if not isinstance(d, dict):
+        raise _err(path, where, f"expected a table, got {d!r}")
+    unknown = set(d) - _SCENARIO_FIELDS
+    if unknown:
+        raise _err(path, f"{where}.{sorted(unknown)[0]}", f"unknown field; valid fields: {', '.join(sorted(_SCENARIO_FIELDS))}")
+    for req in ("plant", "delay", "model"):
+        if req not in d:
+            raise _err(path, f"{where}.{req}", "missing")
+    if d["plant"] not in PRESETS:
+        raise _err(path, f"{where}.plant", f"unknown plant {d['plant']!r}; valid plants: {', '.join(PRESETS)}")
+    if d["delay"] not in DELAY_PROFILES + ("uniform", "file"):
+        raise _err(path, f"{where}.delay", f"unknown delay profile {d['delay']!r}; valid: {', '.join(DELAY_PROFILES)}, uniform, file")
+    if d["model"] not in (1, 2):
+        raise _err(path, f"{where}.model", f"expected 1 or 2, got {d['model']!r}")
+    if "n_samples" in d and not (isinstance(d["n_samples"], int) and not isinstance(d["n_samples"], bool)
+                                 and d["n_samples"] >= 1):
+        raise _err(path, f"{where}.n_samples", f"expected a whole number of samples >= 1, got {d['n_samples']!r}")
+    if "loop" in d and d["loop"] not in LOOPS:
+        raise _err(path, f"{where}.loop", f"unknown loop {d['loop']!r}; valid: {', '.join(LOOPS)}")
+    if "noise_std" in d and not (isinstance(d["noise_std"], (int, float)) and math.isfinite(d["noise_std"])
+                                 and d["noise_std"] >= 0):
+        raise _err(path, f"{where}.noise_std", f"expected a finite number >= 0, got {d['noise_std']!r}")
+    if "bitrate" in d and not (isinstance(d["bitrate"], int) and not isinstance(d["bitrate"], bool)):
+        raise _err(path, f"{where}.bitrate", f"expected a bitrate in bit/s (an integer), got {d['bitrate']!r}")
+    if "half_period" in d and not (isinstance(d["half_period"], int) and not isinstance(d["half_period"], bool)
+                                   and d["half_period"] >= 1):
+        raise _err(path, f"{where}.half_period", f"expected a whole number of samples >= 1, got {d['half_period']!r}")
+    if "h" in d and not (isinstance(d["h"], (int, float)) and d["h"] > 0):
+        raise _err(path, f"{where}.h", f"expected a sampling period > 0, got {d['h']!r}")
+    if d.get("delay") == "file":
+        f = d.get("delay_file")
+        if not f:
+            raise _err(path, f"{where}.delay_file", "the 'file' delay profile needs a delay_file")
+        if not Path(f).is_file():
+            raise _err(path, f"{where}.delay_file", f"no such file: {f}")
+    try:
+        sc = Scenario(**d)
+        sc.profile()  # the profile must fit its period
+        sc.controller_config()
+    except ValueError as exc:
+        raise _err(path, where, str(exc)) from None
+    if "bitrate" in d:
+        try:
+            BitTiming.from_bitrate(d["bitrate"])
+        except ValueError as exc:
+            raise _err(path, f"{where}.bitrate", str(exc)) from None
+    return sc
+
+
+def _file_field(path: Path, field_name: str, value) -> str:
+    if not isinstance(value, str) or not value:
+        raise _err(path, field_name, f"expected a file name, got {value!r}")
+    f = Path(value)
+    if not f.is_absolute():
+        f = path.parent / f
+    if not f.is_file():
+        raise _err(path, field_name, f"no such file: {f}")
+    return str(f)
+
+
+def _security(path: Path, raw: dict, env) -> SecurityConfig:
+    """The optional [security], [actuator] and [controller] sections."""
+    sec, act, ctl = (raw.get(k, {}) for k in ("security", "actuator", "controller"))
+    for name, section, valid in (("security", sec, ("secoc", "key_file", "credentials")),
+                                 ("actuator", act, ("watchdog", "fail_safe")),
+                                 ("controller", ctl, ("checkpoint_dir",))):
+        if not isinstance(section, dict):
+            raise _err(path, name, f"expected a table, got {section!r}")
+        for k in section:
+            if k not in valid:
+                raise _err(path, f"{name}.{k}", f"unknown field; valid fields: {', '.join(valid)}")
+    key_file = env.get("JITTERLOOP_KEY_FILE", sec.get("key_file"))
+    secoc = sec.get("secoc", key_file is not None)
+    if not isinstance(secoc, bool):
+        raise _err(path, "security.secoc", f"expected true or false, got {secoc!r}")
+    if secoc:
+        if key_file is None:
+            raise _err(path, "security.key_file", "missing: secoc = true needs a key file")
+        key_file = _file_field(path, "security.key_file", key_file)
+        try:
+            load_key(key_file)
+        except ValueError as exc:
+            raise _err(path, "security.key_file", str(exc)) from None
+    elif key_file is not None:
+        key_file = _file_field(path, "security.key_file", key_file)
+    credentials = env.get("JITTERLOOP_CREDENTIALS", sec.get("credentials"))
+    if credentials is not None:
+        credentials = _file_field(path, "security.credentials", credentials)
+        try:
+            read_credentials(credentials)
+        except ValueError as exc:
+            raise _err(path, "security.credentials", str(exc)) from None
+    watchdog = act.get("watchdog")
+    if watchdog is not None and not (isinstance(watchdog, (int, float)) and not isinstance(watchdog, bool)
+                                     and math.isfinite(watchdog) and watchdog > 0):
+        raise _err(path, "actuator.watchdog", f"expected a deadline in seconds > 0, got {watchdog!r}")
+    fail_safe = act.get("fail_safe", "hold")
+    if fail_safe != "hold" and not (isinstance(fail_safe, (int, float)) and not isinstance(fail_safe, bool)
+                                    and math.isfinite(fail_safe)):
+        raise _err(path, "actuator.fail_safe", f"expected \"hold\" or a finite number, got {fail_safe!r}")
+    ckpt = ctl.get("checkpoint_dir")
+    if ckpt is not None:
+        if not isinstance(ckpt, str) or not ckpt:
+            raise _err(path, "controller.checkpoint_dir", f"expected a folder name, got {ckpt!r}")
+        if not Path(ckpt).is_absolute():
+            ckpt = str(path.parent / ckpt)
+    return SecurityConfig(secoc, key_file, credentials, None if watchdog is None else float(watchdog),
+                          fail_safe if fail_safe == "hold" else float(fail_safe), ckpt)
+
+
+def load_service_config(path, env=None) -> ServiceConfig:
+    """Read and validate a service configuration file.
+
+    Parameters
+    ----------
+    path : str or Path
+    env : mapping, optional
+        Environment (default ``os.environ``) for the ``JITTERLOOP_*`` overrides.
+    """
+    env = os.environ if env is None else env
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    known = {"prefix", "zenoh", "run", "recorder", "security", "actuator", "controller"}
+    for k in raw:
+        if k not in known:
+            raise _err(path, k, f"unknown section; valid: {', '.join(sorted(known))}")
+    prefix = env.get("JITTERLOOP_PREFIX", raw.get("prefix", "jitterloop"))
+    try:
+        validate_prefix(prefix)
+    except ValueError as exc:
+        raise _err(path, "prefix", str(exc)) from None
+    z = raw.get("zenoh", {})
+    split = lambda v: tuple(x for x in v.split(",") if x)
+    try:
+        opts = SessionOptions(
+            mode=env.get("JITTERLOOP_MODE", z.get("mode", "peer")),
+            connect=split(env["JITTERLOOP_CONNECT"]) if "JITTERLOOP_CONNECT" in env else tuple(z.get("connect", ())),
+            listen=split(env["JITTERLOOP_LISTEN"]) if "JITTERLOOP_LISTEN" in env else tuple(z.get("listen", ())),
+            cfg=tuple(z.get("cfg", ())),
+        )
+    except ValueError as exc:
+        raise _err(path, "zenoh", str(exc)) from None
+    listener = z.get("listener", "coordinator")
+    if listener not in SERVICES:
+        raise _err(path, "zenoh.listener", f"unknown service {listener!r}; valid: {', '.join(SERVICES)}")
+    run = raw.get("run", {})
+    clock = run.get("clock", "virtual")
+    if clock not in CLOCKS:
+        raise _err(path, "run.clock", f"expected one of {', '.join(CLOCKS)}, got {clock!r}")
+    speed = run.get("speed", 1.0)
+    if not (isinstance(speed, (int, float)) and speed > 0):
+        raise _err(path, "run.speed", f"expected a number > 0, got {speed!r}")
+    scenarios = tuple(_scenario(path, i, d) for i, d in enumerate(run.get("scenarios", ())))
+    out = env.get("JITTERLOOP_OUT", raw.get("recorder", {}).get("out", "runs/service"))
+    security = _security(path, raw, env)
+    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security)

@@ -1,0 +1,296 @@
+"""Controller node: RLS identification plus pole placement at every sample.
+
+On each M1 the controller (1) updates the RLS estimate of the ARX structure
+(model 1 or 2) with ``y(k)``, (2) solves the Diophantine equation for the new
+estimate (keeping the last good controller when it is near singular),
+(3) computes ``u(k)`` from ``R u = T r - S y``, clipped to the actuator range,
+and sends M2. All state is one :class:`ControllerState` value.
+
+A frame that does not decode as this loop's M1 is dropped and counted by
+reason (telemetry channel ``drop``); the controller keeps its estimate and
+its last controller. Checks, in order: the codec (``length``,
+``unknown_id``, ``range``), the loop, a finite ``y`` (``non_finite``), the
+counter against the last accepted one (``duplicate``, ``stale``: see
+:func:`jitterloop.protocol.secoc.accept_freshness`) and, with SecOC on, the truncated MAC
+(``mac``).
+
+Missing samples (the counter jumped ahead: frames were lost) are counted in
+``missing``; the histories are filled (``u`` with the value the actuator
+held, ``y`` with the estimate's prediction) and the RLS update is skipped for the
+next ``n`` samples, whose regressors would contain the filled values
+(``rls_held``). An update that would make the estimate non-finite is refused
+(``rls_rejected``): the estimate and the controller stay the last good ones.
+
+``checkpoint`` (optional, set by the service factory) gets the state after
+every sample (:mod:`jitterloop.services.runtime.checkpoint`); a restarted controller resumes from
+it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from jitterloop.plant.arx import ArxStructure
+from jitterloop.plant.rls import RlsState, rls_init, rls_update
+
+from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Codec, NonFiniteError, quantize
+from jitterloop.protocol.secoc import SecOC, accept_freshness
+
+from jitterloop.services.nodes.messages import BusFrame
+from jitterloop.services.nodes.node import Send, Step, drop_frame
+from jitterloop.services.nodes.pole_placement import Controller, DesignSpec, SingularDesign, design
+
+#: Most lost samples whose outputs are predicted: a longer gap starts its
+#: prediction from the last known outputs this many samples before the end.
+MAX_PREDICTED_GAP = 1000
+#: A predicted output beyond this many times the largest recent |y| (at least
+#: 1) is not believed (an early or unstable estimate run open loop): the last
+#: known output is used instead.
+PREDICTION_BOUND = 10.0
+#: An estimate predicts the lost outputs only once it has had this many RLS
+#: updates per parameter; a younger one (the start-up transient) holds the
+#: last known output instead.
+MIN_UPDATES_TO_PREDICT = 3
+
+__all__ = ["square_wave", "initial_guess", "ControllerConfig", "ControllerState", "ControllerNode"]
+
+
+def square_wave(k: int, half_period: int = 30, amplitude: float = 1.0) -> float:
+    """The reference: +amplitude for samples 0..half_period-1, then alternating.
+
+    Examples
+    --------
+    >>> [square_wave(k) for k in (0, 29, 30, 59, 60)]
+    [1.0, 1.0, -1.0, -1.0, 1.0]
+    """
+    return amplitude if (k // half_period) % 2 == 0 else -amplitude
+
+
+def initial_guess(structure: ArxStructure, pole: float = 0.5) -> np.ndarray:
+    """The rough starting estimate shared by both models.
+
+    Every pole at ``pole`` (0.5: stable, no knowledge of the plant's speed),
+    unit static gain split evenly over the first ``n`` numerator terms, and
+    model 2's extra (fractional dead-time) term at zero: both models start
+    from the same plant, with no delay assumed.
+
+    Examples
+    --------
+    >>> initial_guess(ArxStructure(1, 1)).tolist()
+    [-0.5, 0.5]
+    >>> initial_guess(ArxStructure(1, 2)).tolist()
+    [-0.5, 0.5, 0.0]
+    """
+    A = np.real(np.poly([pole] * structure.n))
+    b = np.zeros(structure.nb)
+    b[: structure.n] = A.sum() / structure.n
+    return np.concatenate([A[1:], b])
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the controller needs besides the data.
+
+    Attributes
+    ----------
+    structure : ArxStructure
+        Model 1 or model 2.
+    spec : DesignSpec
+        Closed-loop and observer polynomials.
+    lam : float
+        Forgetting factor.
+    p0 : float
+        Initial covariance scale (``P0 = p0 I``).
+    theta0 : tuple of float
+        Initial estimate (default :func:`initial_guess`).
+    u_limits : tuple of float
+        Actuator range; ``u`` is clipped to it.
+    half_period : int
+        Samples per half period of the square-wave reference.
+    reference_amplitude : float
+        Its amplitude (``-1`` starts with the negative half).
+    """
+
+    structure: ArxStructure
+    spec: DesignSpec
+    lam: float = 0.99
+    p0: float = 100.0
+    theta0: tuple[float, ...] | None = None
+    u_limits: tuple[float, float] = (-1000.0, 1000.0)
+    half_period: int = 30
+    reference_amplitude: float = 1.0
+
+    def reference(self, k: int) -> float:
+        """``r(k)``: the square wave of this configuration."""
+        return square_wave(k, self.half_period, self.reference_amplitude)
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """RLS estimate, controller, signal histories and counters."""
+
+    rls: RlsState
+    controller: Controller | None
+    y_hist: tuple[float, ...]  # y(k-1), y(k-2), ...
+    u_hist: tuple[float, ...]  # u(k-1), u(k-2), ...
+    r_hist: tuple[float, ...]  # r(k-1), ...
+    singular: int = 0
+    clipped: int = 0
+    k: int = -1
+    dropped: tuple[tuple[str, int], ...] = ()
+    fv: int | None = None
+    missing: int = 0
+    hold: int = 0
+    rls_held: int = 0
+    rls_rejected: int = 0
+
+
+def _push(hist: tuple[float, ...], value: float) -> tuple[float, ...]:
+    return (value,) + hist[:-1]
+
+
+class ControllerNode:
+    """Ports: in ``rx`` (M1 from the network), out ``tx`` (M2 toward it)."""
+
+    kind = "controller"
+    inputs = ("rx",)
+    outputs = ("tx",)
+    feedthrough = {"rx": ("tx",)}
+
+    def __init__(self, config: ControllerConfig, loop: str = "l1", name: str = "controller",
+                 codec: Codec | None = None, secoc: SecOC | None = None):
+        self.name = name
+        self.loop = loop
+        self.codec = codec or Codec()
+        self.secoc = secoc
+        self.checkpoint = None
+        self.restored = False  # True when the state came from a checkpoint
+        self.config = config
+        st = config.structure
+        theta0 = initial_guess(st) if config.theta0 is None else np.asarray(config.theta0, float)
+        depth = max(st.n, st.nb, config.spec.Ao.size, 3) + 1
+        self.state = ControllerState(
+            rls=rls_init(theta0, config.p0),
+            controller=None,
+            y_hist=(0.0,) * depth,
+            u_hist=(0.0,) * depth,
+            r_hist=(0.0,) * depth,
+        )
+        self.state = replace(self.state, controller=self._design(self.state.rls.theta)[0])
+
+    def _design(self, theta) -> tuple[Controller | None, bool]:
+        A, B = self.config.structure.split(theta)
+        try:
+            return design(A, B, self.config.spec), True
+        except SingularDesign:
+            return None, False
+
+    def on_start(self, now: float) -> Step:
+        if self.restored:  # say so: a restarted controller resumed from its checkpoint
+            return Step(telemetry=({"ch": "restart", "t": now, "node": self.name, "restored": True,
+                                    "k": self.state.k},))
+        return Step()
+
+    def on_timer(self, now: float) -> Step:
+        return Step()
+
+    def _drop(self, now: float, exc: BadFrameError) -> Step:
+        return drop_frame(self, now, exc)
+
+    def on_message(self, now: float, port: str, frame: BusFrame) -> Step:
+        try:
+            sample = self.codec.decode_sample(frame.frame)
+            if sample.loop != self.loop:
+                raise BadFrameError(f"expected loop {self.loop!r}, got loop {sample.loop!r}")
+            if not math.isfinite(sample.y):
+                raise NonFiniteError(f"y: expected a finite value, got {sample.y!r}")
+            fv = accept_freshness(self.state.fv, sample.counter, frame.k if isinstance(frame.k, int) else None)
+            if self.secoc is not None:
+                self.secoc.check(frame.frame, fv)
+        except BadFrameError as exc:
+            return self._drop(now, exc)
+        step = self._control(now, frame, sample.y, fv)
+        if self.checkpoint is not None:
+            self.checkpoint.save(self.state)
+        return step
+
+    def _fill_gap(self, s: ControllerState, k: int) -> ControllerState:
+        """Histories across lost samples: the actuator held u; y is predicted.
+
+        The missing outputs are the one-step predictions of the current
+        estimate ``theta`` driven by the held input (the controller's own
+        model of the plant, as an observer would run it open loop), so the
+        first commands after the gap act on a plausible past rather than on
+        a frozen one. A prediction that is not finite, leaves the wire's
+        range or exceeds :data:`PREDICTION_BOUND` times the recent outputs
+        falls back to the last known output, and so does every output while
+        the estimate is younger than :data:`MIN_UPDATES_TO_PREDICT` updates per
+        parameter. (With a numeric watchdog
+        fail-safe the actuator applied the safe value, not the held one;
+        the histories assume the hold.)
+        """
+        missing = k - s.fv - 1 if s.fv is not None else 0
+        if missing <= 0:
+            return s
+        st = self.config.structure
+        y_hist, u_hist, r_hist = s.y_hist, s.u_hist, s.r_hist
+        depth = len(y_hist)
+        theta = s.rls.theta
+        bound = PREDICTION_BOUND * max(1.0, max(abs(v) for v in s.y_hist))
+        trusted = s.rls.updates >= MIN_UPDATES_TO_PREDICT * theta.size
+        for j in range(k - min(missing, MAX_PREDICTED_GAP), k):
+            y_j = float(st.regressor(y_hist, u_hist) @ theta) if trusted else s.y_hist[0]
+            if not (math.isfinite(y_j) and abs(y_j) <= bound and SIGNAL_MIN <= y_j <= SIGNAL_MAX):
+                y_j = s.y_hist[0]
+            y_hist = _push(y_hist, y_j)
+            u_hist = _push(u_hist, u_hist[0])
+            if j >= k - depth:
+                r_hist = _push(r_hist, self.config.reference(j))
+        return replace(s, y_hist=y_hist, u_hist=u_hist, r_hist=r_hist, missing=s.missing + missing,
+                       hold=max(st.n, st.nb))
+
+    def _control(self, now: float, msg: BusFrame, y: float, k: int | None = None) -> Step:
+        k = msg.k if k is None else k
+        cfg = self.config
+        s = self._fill_gap(self.state, k)
+        st = cfg.structure
+        hold, rls_held, rls_rejected = s.hold, s.rls_held, s.rls_rejected
+        if hold > 0:  # the regressor holds filled-in values: no update
+            rls = s.rls
+            hold, rls_held = hold - 1, rls_held + 1
+        else:
+            phi = st.regressor(s.y_hist, s.u_hist)
+            rls = rls_update(s.rls, phi, y, cfg.lam)
+            if not (math.isfinite(rls.theta.sum()) and math.isfinite(rls.P.sum())):  # any NaN/inf
+                rls, rls_rejected = s.rls, rls_rejected + 1
+        if rls is s.rls and s.controller is not None:
+            ctrl, ok = s.controller, True
+        else:
+            new_ctrl, ok = self._design(rls.theta)
+            ctrl = new_ctrl if ok else s.controller
+        singular = s.singular + (not ok)
+        r = cfg.reference(k)
+        r_now = (r,) + s.r_hist
+        y_now = (y,) + s.y_hist
+        u = ctrl.control(r_now, y_now, s.u_hist) if ctrl is not None else 0.0
+        lo, hi = cfg.u_limits
+        u_sent = min(max(u, lo), hi) if math.isfinite(u) else s.u_hist[0]  # non-finite: hold the last u
+        frame = self.codec.encode_actuation(self.loop, u_sent, k % 256)
+        if self.secoc is not None:
+            frame = self.secoc.protect(frame, k)
+        u_sent = quantize(u_sent)  # what the wire carries
+        clipped = s.clipped + (abs(u_sent - u) > 1e-6)
+        self.state = ControllerState(
+            rls, ctrl, _push(s.y_hist, y), _push(s.u_hist, u_sent), _push(s.r_hist, r),
+            singular, clipped, k, s.dropped, k, s.missing, hold, rls_held, rls_rejected,
+        )
+        tel = {
+            "ch": "control", "k": k, "t": now, "t_sample": msg.t_sample, "r": r, "y": y,
+            "u": u_sent, "theta": rls.theta.tolist(), "R": ctrl.R.tolist() if ctrl else [],
+            "S": ctrl.S.tolist() if ctrl else [], "T": ctrl.T.tolist() if ctrl else [],
+            "singular": singular, "clipped": clipped, "trace_P": float(np.trace(rls.P)),
+        }
+        return Step(sends=(Send("tx", BusFrame(frame, self.name, k, msg.t_sample, now)),), telemetry=(tel,))

@@ -1,0 +1,157 @@
+"""Run the paper's loop as Zenoh services: hosts, coordinator, collector.
+
+Two launchers share everything below them:
+
+* :func:`run_in_threads` opens one Zenoh session per service inside this
+  process (each host on its own thread) - what pytest uses;
+* :mod:`jitterloop.services.deploy.launcher` starts each service as its own OS process with
+  ``jitterloop service NAME --config FILE`` - what ``reproduce`` and compose
+  use.
+
+A *campaign* is a list of scenarios run one after the other on the same
+hosts; the coordinator sends each run's setup (the scenario as a dict), every
+host builds its node from it, and the run proceeds under the virtual or the
+wall clock.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import asdict, dataclass, field
+
+import zenoh
+
+from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
+from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, LoopKeys, NodeHost, TelemetryCollector
+
+__all__ = ["NODE_NAMES", "node_ports", "node_kinds", "make_factory", "scenario_setup", "run_in_threads", "Campaign"]
+
+#: The hosted nodes of one loop, in the order of the wiring.
+NODE_NAMES = ("sensor", "bus", "controller", "actuator", "plant")
+
+
+def _template_nodes():
+    return {n.name: n for n in build_nodes(Scenario("first", "ref", 1))}
+
+
+def node_ports() -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
+    """``name -> (inputs, outputs)`` of every node of the loop."""
+    return {name: (tuple(n.inputs), tuple(n.outputs)) for name, n in _template_nodes().items()}
+
+
+def node_kinds() -> dict[str, str]:
+    """``name -> kind`` (for same-instant priorities)."""
+    return {name: n.kind for name, n in _template_nodes().items()}
+
+
+def scenario_setup(scenario: Scenario, clock: str = "virtual", speed: float = 1.0) -> dict:
+    """The setup message of one run: its scenario and clock."""
+    return {"scenario": asdict(scenario), "clock": clock, "speed": speed}
+
+
+def make_factory(name: str):
+    """``factory(setup) -> node`` building node ``name`` of the setup's scenario."""
+
+    def factory(setup: dict):
+        scenario = Scenario(**setup["scenario"])
+        for node in build_nodes(scenario):
+            if node.name == name:
+                return node
+        raise KeyError(f"no node {name!r} in the loop")
+
+    return factory
+
+
+@dataclass
+class Campaign:
+    """Result of running scenarios distributed: telemetry per run, rounds."""
+
+    telemetry: list[list[tuple[str, dict]]] = field(default_factory=list)
+    finals: list[dict] = field(default_factory=list)
+    rounds: int = 0
+
+
+def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual", speed: float = 1.0,
+                   port: int | None = None, on_record=None) -> Campaign:
+    """Run ``scenarios`` on Zenoh, every service in its own session in this process.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+    prefix : str
+        Key prefix of the loop.
+    clock : str
+        ``virtual`` or ``wall``.
+    speed : float
+        Wall-clock time scale (simulated seconds per wall second).
+    port : int, optional
+        Loopback TCP port the coordinator's session listens on (default: a
+        free one). Every other session connects to it; multicast is off.
+    on_record : callable, optional
+        ``on_record(run, node, record)`` for every telemetry record as the
+        collector receives it (e.g. a recording writer).
+    """
+    port = port or free_tcp_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    keys = LoopKeys(prefix)
+    result = Campaign()
+    current: list = []
+
+    def sink(run, node, rec):
+        current.append((node, rec))
+        if on_record is not None:
+            on_record(run, node, rec)
+
+    ports = node_ports()
+    with zenoh.open(zenoh_config(SessionOptions(listen=(endpoint,)))) as hub:
+        sessions = [zenoh.open(zenoh_config(SessionOptions(connect=(endpoint,)))) for _ in NODE_NAMES]
+        hosts = []
+        errors: list[BaseException] = []
+        try:
+            collector = TelemetryCollector(hub, keys, sink)
+            coord = Coordinator(hub, keys, node_kinds(), LINKS)
+            for name, sess in zip(NODE_NAMES, sessions):
+                hosts.append(NodeHost(name, sess, keys, LINKS, make_factory(name), ports[name]))
+            for h in hosts:
+                h.wait_ready()
+
+            def serve(h):
+                try:
+                    h.serve()
+                except BaseException as exc:  # surfaced in the caller's thread
+                    errors.append(exc)
+                    coord.fail(h.name, repr(exc))
+
+            threads = [threading.Thread(target=serve, args=(h,), name=f"host-{h.name}", daemon=True) for h in hosts]
+            for t in threads:
+                t.start()
+            try:
+                coord.wait_hosts()
+                for run, scenario in enumerate(scenarios):
+                    current = []
+                    coord.setup(run, scenario_setup(scenario, clock, speed))
+                    if clock == "virtual":
+                        n_tel = coord.run_virtual(run)
+                    else:
+                        n_tel = coord.run_wall(run, scenario.n_samples * scenario.period + 2 * scenario.period, speed)
+                    collector.drain(run, n_tel)
+                    result.telemetry.append(current)
+                    result.finals.append(coord.finals)
+                    if errors:
+                        raise errors[0]
+            finally:
+                coord.exit()
+                for t in threads:
+                    t.join(timeout=10)
+                result.rounds = coord.rounds
+                coord.close()
+                collector.close()
+            if errors:
+                raise errors[0]
+        finally:
+            for h in hosts:
+                h.close()
+            for s in sessions:
+                s.close()
+    return result

@@ -1,0 +1,697 @@
+"""Zenoh runtime: every node in its own session, under a virtual or a wall clock.
+
+Keys under one prefix ``P`` (see the README's Protocol section):
+
+=================================  ==================  =====================
+key                                publisher           subscribers
+=================================  ==================  =====================
+``P/port/{node}/{port}``           the node            nodes linked to it
+``P/telemetry/{node}``             the node            recorder
+``P/clock/grant``                  coordinator         every node host
+``P/clock/grant/{node}``           coordinator         that node's host
+``P/clock/report/{node}``          the node host       coordinator
+``P/clock/setup``                  coordinator         every node host
+``P/alive/{node}``                 liveliness token    coordinator
+=================================  ==================  =====================
+
+**Virtual clock** (a conservative discrete-event co-simulation, as FMI/HLA
+masters do): the coordinator grants ``(T, r)`` - an instant and a round - to
+the nodes that have work in it, with the number of messages each must have
+received first. A granted node waits for exactly that many messages stamped
+``(T, r)``, runs its due timer and then its messages in the order of
+:mod:`jitterloop.services.runtime.inproc` (sender priority, sender, sender's counter), publishes
+what it sends stamped ``(T, r + 1)`` and reports how many messages it sent
+per port and its next wake-up. Messages sent in a round are counted before
+the next round is granted, so causality holds and there are no sleeps; the
+result is bit-identical to :class:`jitterloop.services.runtime.inproc.InProcessRuntime`.
+
+**Wall clock**: the coordinator publishes a start epoch; every node runs the
+same callbacks on its own monotonic timer (simulated time = elapsed wall time
+x ``speed``) and handles messages when they arrive. Policy for falling
+behind: a late timer fires as soon as it can, with the real time as ``now``;
+nothing is skipped, and every record carries the times the node actually saw,
+so OS and Zenoh timing lands in the recording.
+
+Callbacks only enqueue (zenoh-python forbids blocking in them); one thread
+per host does the work.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+
+from jitterloop.protocol.keys import validate_prefix
+
+from jitterloop.services.nodes.node import PRIORITY, state_digest
+from jitterloop.services.runtime.wire import WireError, decode_message, dumps, encode_message, loads
+from jitterloop.services.loop.wiring import Link
+
+__all__ = ["LoopKeys", "NodeHost", "Coordinator", "TelemetryCollector", "RuntimeTimeout", "wait_matching"]
+
+#: How long a host or the coordinator waits for the next message before it
+#: declares the run stuck (a liveness guard, never a correctness timing).
+STALL_TIMEOUT = 60.0
+#: Wall seconds between the coordinator's repeats of a rejoin setup until the
+#: restarted host answers ``ready`` (its subscriptions may reach the router
+#: after its ``hello`` does: the two travel on different lanes).
+REJOIN_RETRY = 0.25
+
+
+class RuntimeTimeout(RuntimeError):
+    """A distributed run stopped making progress."""
+
+
+@dataclass(frozen=True)
+class LoopKeys:
+    """Key expressions of one distributed loop under ``prefix``."""
+
+    prefix: str = "jitterloop"
+
+    def __post_init__(self) -> None:
+        validate_prefix(self.prefix)
+
+    def port(self, node: str, port: str) -> str:
+        return f"{self.prefix}/port/{node}/{port}"
+
+    def telemetry(self, node: str) -> str:
+        return f"{self.prefix}/telemetry/{node}"
+
+    @property
+    def telemetry_all(self) -> str:
+        return f"{self.prefix}/telemetry/*"
+
+    @property
+    def grant(self) -> str:
+        return f"{self.prefix}/clock/grant"
+
+    def grant_to(self, node: str) -> str:
+        return f"{self.prefix}/clock/grant/{node}"
+
+    @property
+    def setup(self) -> str:
+        return f"{self.prefix}/clock/setup"
+
+    def report(self, node: str) -> str:
+        return f"{self.prefix}/clock/report/{node}"
+
+    @property
+    def report_all(self) -> str:
+        return f"{self.prefix}/clock/report/*"
+
+    def alive(self, node: str) -> str:
+        return f"{self.prefix}/alive/{node}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.prefix}/alive/*"
+
+
+def wait_matching(publishers, deadline: float, what: str) -> None:
+    """Block until every publisher has a matching subscriber (no sleeps: a
+    matching listener signals)."""
+    for pub in publishers:
+        if pub.matching_status.matching:
+            continue
+        ev = threading.Event()
+        listener = pub.declare_matching_listener(lambda status, ev=ev: status.matching and ev.set())
+        try:
+            if not pub.matching_status.matching and not ev.wait(max(0.0, deadline - time.monotonic())):
+                raise RuntimeTimeout(f"{what}: no subscriber appeared for {pub.key_expr}")
+        finally:
+            listener.undeclare()
+
+
+class NodeHost:
+    """Host one node on a Zenoh session.
+
+    Parameters
+    ----------
+    name : str
+        The node's name in the wiring.
+    session : zenoh.Session
+    keys : LoopKeys
+    links : sequence of Link or str
+        The whole loop's wiring (the host subscribes to what feeds it).
+    factory : callable
+        ``factory(setup: dict) -> node``: builds a fresh node for each run
+        from the coordinator's setup message.
+    ports : tuple of (inputs, outputs)
+        The node's port names (known before any node is built).
+    """
+
+    def __init__(self, name: str, session, keys: LoopKeys, links, factory, ports):
+        self.name = name
+        self.session = session
+        self.keys = keys
+        self.factory = factory
+        links = [Link.parse(l) if isinstance(l, str) else l for l in links]
+        inputs, outputs = ports
+        self._feeds: dict[str, list[str]] = {}  # key -> my input ports
+        for l in links:
+            if l.dst == name:
+                self._feeds.setdefault(keys.port(l.src, l.src_port), []).append(l.dst_port)
+        linked_out = {l.src_port for l in links if l.src == name}
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._subs = [session.declare_subscriber(k, self._on_data) for k in self._feeds]
+        self._subs.append(session.declare_subscriber(keys.grant, self._on_control))
+        self._subs.append(session.declare_subscriber(keys.grant_to(name), self._on_control))
+        self._subs.append(session.declare_subscriber(keys.setup, self._on_control))
+        self._pubs = {p: session.declare_publisher(keys.port(name, p)) for p in outputs if p in linked_out}
+        self._tel = session.declare_publisher(keys.telemetry(name))
+        self._report = session.declare_publisher(keys.report(name))
+        self._token = session.liveliness().declare_token(keys.alive(name))
+        self.node = None
+        self.dropped_payloads = 0
+        #: this process's life of the host: telemetry and the final report carry it,
+        #: so the recorder can tell a restarted host's records from its first life's
+        self.instance = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self._served: set = set()
+
+    # -- callbacks: hand off only -----------------------------------------
+    def _on_data(self, sample) -> None:
+        self._q.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_control(self, sample) -> None:
+        self._q.put(("control", str(sample.key_expr), sample.payload.to_bytes()))
+
+    # -- lifecycle ----------------------------------------------------------
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        """Block until every output has a subscriber (so no put is lost)."""
+        deadline = time.monotonic() + timeout
+        wait_matching(list(self._pubs.values()) + [self._report], deadline, f"node {self.name}")
+
+    def close(self) -> None:
+        """Undeclare everything (the session itself belongs to the caller)."""
+        for s in self._subs:
+            s.undeclare()
+        for p in list(self._pubs.values()) + [self._tel, self._report]:
+            p.undeclare()
+        self._token.undeclare()
+
+    def serve(self) -> None:
+        """Serve runs until the coordinator says ``exit`` (idle waits are unbounded).
+
+        Starts by saying ``hello``: the coordinator counts hellos before its
+        first setup, so no host misses it.
+        """
+        self._report.put(dumps({"op": "hello", "node": self.name}))
+        while True:
+            kind, key, payload = self._q.get()
+            if kind != "control":
+                continue  # data of a run that is over
+            msg = loads(payload)
+            if msg.get("only") not in (None, self.name):
+                continue  # a rejoin message for another host
+            if msg.get("op") == "exit":
+                return
+            if msg.get("op") == "setup" and msg.get("run") not in self._served:
+                self._run(msg)  # a repeated setup of a run already served is ignored
+
+    def report_error(self, exc: BaseException) -> None:
+        """Tell the coordinator this host failed (it raises instead of waiting)."""
+        try:
+            self._report.put(dumps({"op": "error", "node": self.name, "error": repr(exc)}))
+        except Exception:  # the session itself may be gone
+            pass
+
+    def _get(self, timeout: float = STALL_TIMEOUT):
+        try:
+            return self._q.get(timeout=timeout)
+        except queue.Empty:
+            raise RuntimeTimeout(f"node {self.name}: nothing arrived for {timeout:.0f} s") from None
+
+    # -- one run --------------------------------------------------------------
+    def _run(self, setup: dict) -> None:
+        run = setup["run"]
+        self._served.add(run)
+        self.node = self.factory(setup)
+        self._timer = None
+        self._sent_seq = 0
+        self._tel_seq = 0
+        self._tel_buf: list = []
+        self._wall = setup.get("clock", "virtual") == "wall"
+        self._report.put(dumps({"op": "ready", "node": self.name, "run": run}))
+        if setup.get("clock", "virtual") == "virtual":
+            self._run_virtual(run)
+        else:
+            self._run_wall(run, setup)
+
+    def _flush_telemetry(self, run: int, last: bool = False) -> None:
+        """Publish the records gathered since the last flush as one message.
+
+        The ``last`` one of a run goes out even when empty: every recorder
+        alive at the end (a restarted one too) then sees where this host's
+        telemetry ends.
+        """
+        if self._tel_buf or last:
+            self._tel.put(dumps({"run": run, "node": self.name, "inst": self.instance, "seq": self._tel_seq,
+                                 "recs": self._tel_buf, "last": last}))
+            self._tel_seq += len(self._tel_buf)
+            self._tel_buf = []
+
+    def _final(self, run: int) -> None:
+        """End of the run: the last telemetry, then the final report to the coordinator."""
+        self._flush_telemetry(run, last=True)
+        self._report.put(dumps({"op": "final", "node": self.name, "run": run, "instance": self.instance,
+                                "telemetry": self._tel_seq, "dropped_payloads": self.dropped_payloads,
+                                "state": state_digest(self.node.state)}))
+
+    def _publish(self, step, T: float, r_next: int, run: int, counts: dict) -> None:
+        if step.telemetry:
+            self._tel_buf.extend(step.telemetry)
+        for send in step.sends:
+            seq = self._sent_seq
+            self._sent_seq += 1
+            pub = self._pubs.get(send.port)
+            if pub is None:
+                continue  # an unlinked output: nobody listens, as in-process
+            counts[send.port] = counts.get(send.port, 0) + 1
+            pub.put(dumps({"run": run, "t": T, "r": r_next, "src": self.name, "prio": PRIORITY.get(self.node.kind, 9),
+                           "seq": seq, "msg": encode_message(send.msg)}))
+        if step.wake is not None and step.wake != self._timer:
+            if not step.wake >= T and not self._wall:
+                raise RuntimeError(f"node {self.name!r} asked to wake at {step.wake!r}, before now = {T!r}")
+            self._timer = step.wake  # on a wall clock a past wake-up fires at once (the late policy)
+
+    def _decode_data(self, key: str, payload: bytes, run: int):
+        try:
+            env = loads(payload)
+            if env.get("run") != run:
+                return None
+            msg = decode_message(env["msg"])
+        except (WireError, KeyError, TypeError, AttributeError):  # not an envelope of ours
+            self.dropped_payloads += 1
+            return None
+        return env, msg
+
+    def _run_virtual(self, run: int) -> None:
+        inbox: dict[tuple[float, int], list] = {}
+        grant = None
+        last_report = None
+        while True:
+            if grant is not None:
+                T, r, expected, start, until = grant
+                box = inbox.get((T, r), [])
+                if len(box) >= expected:
+                    inbox.pop((T, r), None)
+                    last_report = self._round(run, T, r, box, start, until)
+                    self._report.put(last_report)
+                    grant = None
+                    continue
+            kind, key, payload = self._get()
+            if kind == "data":
+                got = self._decode_data(key, payload, run)
+                if got is None:
+                    continue
+                env, msg = got
+                for port in self._feeds.get(key, ()):
+                    inbox.setdefault((env["t"], env["r"]), []).append(((env["prio"], env["src"], env["seq"]), port, msg))
+                continue
+            ctl = loads(payload)
+            if ctl.get("run") != run:
+                continue
+            op = ctl.get("op")
+            if op == "grant":
+                if last_report is not None and (ctl["t"], ctl["r"]) == self._last_tr:
+                    self._report.put(last_report)  # a repeated grant: answer again
+                    continue
+                until = ctl.get("until")
+                grant = (ctl["t"], ctl["r"], ctl["expected"], ctl.get("start", False),
+                         float("-inf") if until is None else until)
+            elif op == "stop":
+                self._final(run)
+                return
+
+    def _round(self, run: int, T: float, r: int, box: list, start: bool, until: float) -> bytes:
+        """Run the granted round; then, while alone and silent, the node's own
+        timers before ``until`` (the earliest event of any other node)."""
+        node = self.node
+        counts: dict[str, int] = {}
+        if start:
+            self._publish(node.on_start(T), T, r + 1, run, counts)
+        else:
+            if self._timer is not None and self._timer <= T:
+                self._timer = None
+                self._publish(node.on_timer(T), T, r + 1, run, counts)
+            box.sort(key=lambda m: m[0])
+            for _, port, msg in box:
+                self._publish(node.on_message(T, port, msg), T, r + 1, run, counts)
+        t_end, r_end = T, r
+        while not counts and self._timer is not None and self._timer < until:
+            if self._timer == t_end:
+                r_end += 1
+            else:
+                t_end, r_end = self._timer, 0
+            self._timer = None
+            self._publish(node.on_timer(t_end), t_end, r_end + 1, run, counts)
+        self._last_tr = (T, r)
+        self._flush_telemetry(run)
+        return dumps({"op": "report", "node": self.name, "run": run, "t": T, "r": r, "t_end": t_end,
+                      "r_end": r_end, "sent": counts, "wake": self._timer})
+
+    def _run_wall(self, run: int, setup: dict) -> None:
+        speed = float(setup.get("speed", 1.0))
+        # wait for the start epoch
+        while True:
+            kind, key, payload = self._get()
+            if kind == "control":
+                ctl = loads(payload)
+                op, r_ctl = ctl.get("op"), ctl.get("run")
+                if op == "exit" or (op == "setup" and isinstance(r_ctl, int) and r_ctl > run
+                                    and ctl.get("only") in (None, self.name)):
+                    # this run went by without our start (its stop was lost): hand the message to serve()
+                    self._q.put((kind, key, payload))
+                    return
+                if r_ctl != run or ctl.get("only") not in (None, self.name):
+                    continue
+                if op == "start":
+                    epoch = float(ctl["epoch"])
+                    if ctl.get("only") == self.name:  # a rejoin: tell the coordinator to stop repeating it
+                        self._report.put(dumps({"op": "started", "node": self.name, "run": run}))
+                    break
+                if ctl.get("op") == "setup":  # a repeated rejoin setup: our ready was not seen
+                    self._report.put(dumps({"op": "ready", "node": self.name, "run": run}))
+                if ctl.get("op") == "stop":  # the run ended before this (restarted) host joined it
+                    self._report.put(dumps({"op": "final", "node": self.name, "run": run,
+                                            "instance": self.instance, "telemetry": 0,
+                                            "dropped_payloads": self.dropped_payloads, "rejoined": False}))
+                    return
+        mono0 = time.monotonic() - (time.time() - epoch)
+        now = lambda: (time.monotonic() - mono0) * speed
+        counts: dict[str, int] = {}
+        self._publish(self.node.on_start(max(0.0, now())), max(0.0, now()), 1, run, counts)
+        self._flush_telemetry(run)
+        while True:
+            timeout = STALL_TIMEOUT
+            if self._timer is not None:
+                timeout = max(0.0, (self._timer - now()) / speed)
+            try:
+                kind, key, payload = self._q.get(timeout=timeout) if timeout > 0 else self._q.get_nowait()
+            except queue.Empty:
+                if self._timer is None:
+                    raise RuntimeTimeout(f"node {self.name}: nothing arrived for {STALL_TIMEOUT:.0f} s") from None
+                t = now()
+                if t >= self._timer:
+                    self._timer = None
+                    self._publish(self.node.on_timer(t), t, 1, run, counts)
+                    self._flush_telemetry(run)
+                continue
+            if kind == "data":
+                got = self._decode_data(key, payload, run)
+                if got is None:
+                    continue
+                env, msg = got
+                t = now()
+                for port in self._feeds.get(key, ()):
+                    self._publish(self.node.on_message(t, port, msg), t, 1, run, counts)
+                self._flush_telemetry(run)
+                continue
+            ctl = loads(payload)
+            if ctl.get("run") == run and ctl.get("op") == "stop":
+                self._final(run)
+                return
+
+
+class TelemetryCollector:
+    """Subscribes to every node's telemetry and hands records to ``sink(node, rec)``.
+
+    Records of a run are counted so the coordinator can wait until the
+    recorder holds all of them before it ends the run.
+    """
+
+    def __init__(self, session, keys: LoopKeys, sink):
+        self._sink = sink
+        self._lock = threading.Condition()
+        self._count: dict[int, int] = {}
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._sub = session.declare_subscriber(keys.telemetry_all, self._on_tel)
+
+    def _on_tel(self, sample) -> None:
+        self._q.put(sample.payload.to_bytes())
+
+    def drain(self, run: int, expected: int, timeout: float = STALL_TIMEOUT) -> None:
+        """Hand every queued record to the sink until ``expected`` of ``run`` arrived."""
+        deadline = time.monotonic() + timeout
+        while self._count.get(run, 0) < expected:
+            try:
+                payload = self._q.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise RuntimeTimeout(
+                    f"recorder: {self._count.get(run, 0)} of {expected} telemetry records of run {run} arrived"
+                ) from None
+            env = loads(payload)
+            r = env.get("run")
+            recs = env.get("recs", ())
+            self._count[r] = self._count.get(r, 0) + len(recs)
+            for rec in recs:
+                self._sink(r, env["node"], rec)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+class Coordinator:
+    """Grants virtual time, or starts and stops a wall-clock run.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+    keys : LoopKeys
+    nodes : dict
+        Node name -> node kind (for priorities), of every hosted node.
+    links : sequence of Link or str
+    observers : tuple of str
+        Services that take part in set-up and flush but not in rounds (the
+        recorder).
+    """
+
+    def __init__(self, session, keys: LoopKeys, nodes: dict, links, observers=()):
+        self.keys = keys
+        self.nodes = dict(nodes)
+        self.observers = tuple(observers)
+        links = [Link.parse(l) if isinstance(l, str) else l for l in links]
+        self.fanout: dict[tuple[str, str], list[str]] = {}
+        for l in links:
+            self.fanout.setdefault((l.src, l.src_port), []).append(l.dst)
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._sub = session.declare_subscriber(keys.report_all, lambda s: self._q.put(s.payload.to_bytes()))
+        self._grant = session.declare_publisher(keys.grant)
+        self._grants = {n: session.declare_publisher(keys.grant_to(n)) for n in self.nodes}
+        self._setup = session.declare_publisher(keys.setup)
+        self.rounds = 0
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._grant.undeclare()
+        for p in self._grants.values():
+            p.undeclare()
+        self._setup.undeclare()
+
+    def wait_hosts(self, timeout: float = 60.0, check=None) -> None:
+        """Block until every host and observer said ``hello`` (each does once
+        its subscriptions are declared and its report key is matched).
+
+        ``check()``, if given, is called about once a second while waiting and
+        may raise (a launcher checks that its child processes are alive, so a
+        service that failed at start is reported at once, not after ``timeout``).
+        """
+        deadline = time.monotonic() + timeout
+        want = set(self.nodes) | set(self.observers)
+        seen: set[str] = set()
+        while want - seen:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise RuntimeTimeout(f"coordinator: no hello from {', '.join(sorted(want - seen))}")
+            try:
+                rep = self._next(timeout=min(left, 1.0) if check is not None else left)
+            except RuntimeTimeout:
+                if check is None:
+                    raise
+                check()
+                continue
+            if rep.get("op") == "error":
+                raise RuntimeError(f"coordinator: {rep.get('node', '?')} failed: {rep.get('error')}")
+            if rep.get("op") == "hello":
+                seen.add(rep.get("node"))
+
+    def _next(self, timeout: float = STALL_TIMEOUT) -> dict:
+        try:
+            return loads(self._q.get(timeout=timeout))
+        except queue.Empty:
+            raise RuntimeTimeout(f"coordinator: no report for {timeout:.0f} s") from None
+
+    def _gather(self, run: int, op: str, names, **match) -> dict[str, dict]:
+        got: dict[str, dict] = {}
+        want = set(names)
+        while want - set(got):
+            rep = self._next()
+            if rep.get("op") == "error":
+                raise RuntimeError(f"coordinator: {rep.get('node', '?')} failed: {rep.get('error')}")
+            if rep.get("run") != run or rep.get("op") != op:
+                continue
+            if any(rep.get(k) != v for k, v in match.items()):
+                continue
+            got[rep["node"]] = rep
+        return got
+
+    def setup(self, run: int, setup: dict) -> None:
+        """Send a run's setup and wait until every host has built its node."""
+        self._current = (run, setup)
+        self._setup.put(dumps({"op": "setup", "run": run, **setup}))
+        self._gather(run, "ready", list(self.nodes) + list(self.observers))
+
+    def run_virtual(self, run: int) -> int:
+        """Drive one virtual-time run to its end; returns the telemetry count."""
+        names = list(self.nodes)
+        wake: dict[str, float | None] = {n: None for n in names}
+        T, r = 0.0, 0
+        active = {n: 0 for n in names}
+        start = True
+        while True:
+            alone = len(active) == 1
+            for n, count in active.items():
+                until = None
+                if alone:  # may run its own timers up to the next event of anyone else
+                    others = [w for m, w in wake.items() if m != n and w is not None]
+                    until = min(others) if others else float("inf")
+                self._grants[n].put(dumps({"op": "grant", "run": run, "t": T, "r": r, "expected": count,
+                                           "start": start, "until": until}))
+            self.rounds += 1
+            reports = self._gather(run, "report", active, t=T, r=r)
+            start = False
+            expected: dict[str, int] = {}
+            for n, rep in reports.items():
+                wake[n] = rep["wake"]
+                if alone:
+                    T, r = rep["t_end"], rep["r_end"]
+                for port, count in rep["sent"].items():
+                    for dst in self.fanout.get((n, port), ()):
+                        expected[dst] = expected.get(dst, 0) + count
+            due = [n for n, w in wake.items() if w is not None and w <= T]
+            if expected or due:
+                r += 1
+                active = {n: expected.get(n, 0) for n in set(expected) | set(due)}
+                continue
+            pending = [w for w in wake.values() if w is not None]
+            if not pending:
+                break
+            T = min(pending)
+            r = 0
+            active = {n: 0 for n, w in wake.items() if w == T}
+        return self.stop(run)
+
+    def run_wall(self, run: int, duration: float, speed: float) -> int:
+        """Start a wall-clock run now, let it last ``duration`` simulated
+        seconds, stop it; returns the telemetry count.
+
+        A host that says ``hello`` during the run (it was restarted) gets the
+        run's setup and start epoch again, addressed to it alone, and rejoins
+        the running loop; restarts are counted in :attr:`restarts`. Each step
+        of a rejoin is repeated every :data:`REJOIN_RETRY` s until the host
+        acknowledges it (``ready`` for the setup, ``started`` for the epoch):
+        its ``hello`` can reach the coordinator before its subscriptions reach
+        the router, and a message sent then would be lost.
+        """
+        epoch = time.time() + 0.2  # every host gets the epoch before it
+        self._grant.put(dumps({"op": "start", "run": run, "epoch": epoch}))
+        end = epoch + duration / speed
+        self.restarts: dict[str, int] = {}
+        setup = self._current[1] if getattr(self, "_current", (None,))[0] == run else None
+        rejoining: dict[str, tuple[str, float]] = {}  # node -> (step not yet acknowledged, next repeat)
+        self._rejoining = rejoining
+
+        def send(node: str, step: str) -> None:
+            if step == "setup":
+                self._setup.put(dumps({"op": "setup", "run": run, "only": node, **setup}))
+            else:
+                self._grant.put(dumps({"op": "start", "run": run, "epoch": epoch, "only": node}))
+            rejoining[node] = (step, time.time() + REJOIN_RETRY)
+
+        # the coordinator waits in wall time here by design: this is the run
+        while True:
+            now = time.time()
+            left = end - now
+            if left <= 0:
+                break
+            for node, (step, t_next) in list(rejoining.items()):
+                if t_next <= now:
+                    send(node, step)
+            wait = min([left] + [t - now for _, t in rejoining.values()])
+            try:
+                rep = loads(self._q.get(timeout=max(wait, 0.0)))
+            except queue.Empty:
+                continue
+            node, op = rep.get("node"), rep.get("op")
+            if op == "error":
+                raise RuntimeError(f"coordinator: {node or '?'} failed: {rep.get('error')}")
+            if op == "hello" and setup is not None and (node in self.nodes or node in self.observers):
+                self.restarts[node] = self.restarts.get(node, 0) + 1
+                send(node, "setup")
+            elif node in rejoining and rep.get("run") == run:
+                if op == "ready" and rejoining[node][0] == "setup":
+                    if node in self.nodes:
+                        send(node, "start")
+                    else:  # an observer (the recorder) needs no epoch
+                        del rejoining[node]
+                elif op == "started":
+                    del rejoining[node]
+        return self.stop(run)
+
+    def stop(self, run: int) -> int:
+        """End a run; returns how many telemetry records the nodes sent.
+
+        The hosts' final reports (telemetry counts, dropped payloads, state
+        digests) are kept in :attr:`finals`.
+        """
+        self._grant.put(dumps({"op": "stop", "run": run}))
+        finals: dict[str, dict] = {}
+        for node, (step, _) in getattr(self, "_rejoining", {}).items():
+            if step == "setup" and node in self.nodes:  # restarted, never got the run: holds nothing of it
+                finals[node] = {"node": node, "run": run, "telemetry": 0, "rejoined": False}
+        self._rejoining = {}
+        while set(self.nodes) - set(finals):
+            rep = self._next()
+            op, node = rep.get("op"), rep.get("node")
+            if op == "error":
+                raise RuntimeError(f"coordinator: {node or '?'} failed: {rep.get('error')}")
+            if op == "hello" and node in self.nodes and node not in finals:
+                # restarted too late to rejoin: it holds nothing of this run
+                # (what its first life sent is already with the recorder)
+                finals[node] = {"node": node, "run": run, "telemetry": 0, "rejoined": False}
+            elif op == "final" and rep.get("run") == run:
+                finals[node] = rep
+        self.finals = finals
+        return sum(f["telemetry"] for f in finals.values())
+
+    def flush(self, run: int, expected: int) -> None:
+        """Tell the recorder how many telemetry records the run produced.
+
+        With the count goes ``ends``: for every host instance that finished
+        the run, the sequence number its telemetry ended at. The recorder
+        closes the run's files once it has seen each instance's last record
+        (a host publishes in order, so all before it have come too). That
+        holds across restarts: a killed host's first life sent no final and
+        is not waited for (what it sent before dying is recorded as it
+        came), and a restarted recorder waits for the same ends although it
+        missed the start of the run.
+        """
+        ends = {f["instance"]: f["telemetry"] for f in getattr(self, "finals", {}).values()
+                if f.get("run") == run and f.get("instance") and f.get("telemetry")}
+        self._setup.put(dumps({"op": "flush", "run": run, "expected": expected, "ends": ends}))
+
+    def wait_recorded(self, run: int) -> dict:
+        """Block until the recorder closed the run's files; returns its report."""
+        return self._gather(run, "recorded", ["recorder"])["recorder"]
+
+    def fail(self, node: str, error: str) -> None:
+        """Make the waiting coordinator raise (a host thread died)."""
+        self._q.put(dumps({"op": "error", "node": node, "error": error}))
+
+    def exit(self) -> None:
+        """Tell every host to return from :meth:`NodeHost.serve`."""
+        self._setup.put(dumps({"op": "exit"}))

@@ -1,0 +1,147 @@
+"""``jitterloop bench``: measured speed, as medians and ratios.
+
+Speed is measured here, never asserted in timed tests. Every figure is a
+median over repetitions; the distributed figures are also given as a ratio
+against the in-process baseline doing the same work.
+
+Benchmarks (``--only NAME`` runs one):
+
+``run``        one 83-sample paper run in process (median over the 16 runs x repeats)
+``inproc100``  ``reproduce --seeds 100 --transport inproc`` on one core (recordings on and off)
+``zenoh1``     ``reproduce --seeds 1`` distributed (processes, virtual clock) vs in process
+``wall``       the second-order loop on a wall clock at ``--speed 10``: sampling
+               jitter and frame-delivery error (against the emulated delivery time), p50/p99
+``analyze``    ``analyze`` of a one-hour wall-clock-like second-order recording
+``sweep``      the 11 bounds x 2 models x 2 plants x 20 seeds sweep (projected from a smaller one)
+``diagnose``   ``diagnose`` of CSVs up to 100 000 samples
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from jitterloop.analysis.timing import wall_clock_timing
+
+from jitterloop.services.loop.scenario import Scenario, paper_scenarios
+from jitterloop.services.studies.experiment import run_inproc
+
+__all__ = ["BENCHMARKS", "run_benchmarks"]
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_run(quick: bool) -> dict:
+    scenarios = paper_scenarios([0])
+    run_inproc(scenarios[0])  # warm caches (DBC, propagators)
+    reps = 3 if quick else 10
+    per = []
+    for sc in scenarios:
+        per.append(_median_time(lambda: run_inproc(sc), reps))
+    return {"run_ms_median": 1e3 * statistics.median(per), "run_ms_max": 1e3 * max(per), "target_ms": 20}
+
+
+def bench_inproc100(quick: bool) -> dict:
+    from jitterloop.services.studies.reproduce import reproduce
+
+    seeds = 10 if quick else 100
+    out = {}
+    for record in (False, True):
+        with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+            t0 = time.perf_counter()
+            reproduce(seeds, Path(d) / "out", jobs=1, progress=False, transport="inproc", record=record)
+            out["recorded_s" if record else "unrecorded_s"] = time.perf_counter() - t0
+    out.update({"seeds": seeds, "runs": 16 * seeds, "target_s": 60})
+    return out
+
+
+def bench_zenoh1(quick: bool) -> dict:
+    from jitterloop.services.studies.reproduce import reproduce
+
+    res = {}
+    for transport in ("inproc", "zenoh"):
+        times = []
+        for _ in range(1 if quick else 3):
+            with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+                t0 = time.perf_counter()
+                reproduce(1, Path(d) / "out", progress=False, transport=transport)
+                times.append(time.perf_counter() - t0)
+        res[f"{transport}_s"] = statistics.median(times)
+    res["ratio_zenoh_to_inproc"] = res["zenoh_s"] / res["inproc_s"]
+    res["target_s"] = 60
+    return res
+
+
+def bench_wall(quick: bool) -> dict:
+    from jitterloop.services.deploy.launcher import run_stacks
+
+    speed = 10.0
+    n = 60 if quick else 300
+    with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+        done = run_stacks([Scenario("second", "ref", 2, 0, n_samples=n)], Path(d) / "rec", Path(d) / "work",
+                          jobs=1, clock="wall", speed=speed)
+        res = wall_clock_timing(Path(done[0][2]["mcap"]), speed)
+    res.update({"speed": speed, "n_samples": n})
+    return res
+
+
+def bench_analyze(quick: bool) -> dict:
+    from jitterloop.services.studies.bench_analyze import bench_analyze as run
+
+    return run(repeat=1 if quick else 3)
+
+
+def bench_sweep(quick: bool) -> dict:
+    from jitterloop.analysis.sweep import bench_sweep as run
+
+    from jitterloop.services.studies.sweep import run_point
+
+    return run(run_point, repeats=1 if quick else 3)
+
+
+def bench_diagnose(quick: bool) -> dict:
+    from jitterloop.analysis.diagnose.bench import bench_diagnose as run
+
+    rows = run((1_000, 10_000) if quick else (1_000, 10_000, 30_000, 100_000))
+    return {f"samples_{r['samples']}_s": r["seconds"] for r in rows} | {"target_100k_s": 30}
+
+
+BENCHMARKS = {
+    "run": bench_run,
+    "inproc100": bench_inproc100,
+    "zenoh1": bench_zenoh1,
+    "wall": bench_wall,
+    "analyze": bench_analyze,
+    "sweep": bench_sweep,
+    "diagnose": bench_diagnose,
+}
+
+
+def run_benchmarks(quick: bool = False, only=None, out: Path | None = None) -> dict:
+    """Run the benchmarks, print each result as it comes, return them all."""
+    names = list(BENCHMARKS) if not only else list(only)
+    unknown = [n for n in names if n not in BENCHMARKS]
+    if unknown:
+        raise ValueError(f"unknown benchmark {unknown[0]!r}; valid: {', '.join(BENCHMARKS)}")
+    results = {}
+    for name in names:
+        t0 = time.perf_counter()
+        res = BENCHMARKS[name](quick)
+        results[name] = res
+        shown = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in res.items())
+        print(f"{name:10s} ({time.perf_counter() - t0:5.1f} s)  {shown}", flush=True)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=1))
+        print(f"results: {out}")
+    return results

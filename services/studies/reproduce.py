@@ -1,0 +1,196 @@
+"""``jitterloop reproduce``: the paper's 16 runs over many seeds.
+
+Runs every scenario, records each run (MCAP + Rerun), computes the metrics
+from the recordings, writes ``report.json`` (each row names its recording,
+relative to report.json), prints Tables 1-5 beside the paper's values and
+writes the Markdown report with its figures.
+
+Transports:
+
+``zenoh`` (default)
+    the five nodes and the recorder run as separate processes talking over
+    Zenoh, under the virtual clock (:mod:`jitterloop.services.deploy.launcher`); metrics are
+    read back from the recorder's files;
+``inproc``
+    every node in one process (:mod:`jitterloop.services.runtime.inproc`), in worker processes;
+    the same telemetry goes through the same recording writer.
+
+Both give the same numbers (the virtual clock is bit-identical to the
+in-process runtime).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.paper import DELAYS
+from jitterloop.analysis.recording import read_recording, runlogs
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.analysis.tables import format_tables, summarize
+from jitterloop.analysis.theory import expected_model2_params, zero_delay_params
+from jitterloop.plant.lti import preset
+
+from jitterloop.services.loop.scenario import Scenario, build_loop, paper_scenarios
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.runtime.recording import RecordingWriter
+from jitterloop.services.deploy.service import recording_metadata, recording_name
+
+__all__ = ["TRANSPORTS", "row_from_log", "run_row", "theory_block", "reproduce"]
+
+TRANSPORTS = ("zenoh", "inproc")
+
+
+def row_from_log(scenario: Scenario, log, recording: str | None) -> dict:
+    """One report.json row."""
+    m = run_metrics(log, scenario.preset)
+    row = {
+        "plant": scenario.plant,
+        "delay": scenario.delay,
+        "model": scenario.model,
+        "seed": scenario.seed,
+        "ise": m.ise,
+        "ise_continuous": m.ise_continuous,
+        "diverged": m.diverged,
+        "max_abs_y": m.max_abs_y,
+        "max_abs_y_window": m.max_abs_y_window,
+        "singular_designs": log.singular,
+        "params": m.params,
+    }
+    if recording is not None:
+        row["recording"] = recording
+    return row
+
+
+def run_row(job: tuple) -> dict:
+    """Run one scenario in process, record it, return its row.
+
+    ``job = (index, scenario, recordings_dir or None, out_dir, rrd_all)``:
+    every run gets its MCAP; the Rerun ``.rrd`` (three times the cost of the
+    run itself) is written for seed 0, or for every run with ``rrd_all``.
+    """
+    index, scenario, rec_dir, out, rrd_all = job
+    rt = InProcessRuntime(build_loop(scenario)).run()
+    log = runlog_from_telemetry(rt.telemetry, h=scenario.period, order=scenario.preset.plant.order)
+    rel = None
+    if rec_dir is not None:
+        stem = Path(rec_dir) / recording_name(index, scenario)
+        meta = recording_metadata(scenario, index, "inproc", 1.0)
+        rrd = stem.with_suffix(".rrd") if (rrd_all or scenario.seed == 0) else None
+        # a batch that can be re-run: no fsync, and chunks by size only (a live
+        # recorder keeps them small so that a crash costs little)
+        with RecordingWriter(stem.with_suffix(".mcap"), rrd, meta, durable=False,
+                             chunk_size=256 * 1024, chunk_span=1e9) as w:
+            for node, rec in rt.telemetry:
+                w.add(node, rec)
+        rel = os.path.relpath(stem.with_suffix(".mcap"), out)
+    return row_from_log(scenario, log, rel)
+
+
+def theory_block() -> dict:
+    """Zero-delay parameters and model 2's expectation under every profile."""
+    out = {}
+    for name in ("first", "second"):
+        p = preset(name)
+        out[name] = {
+            "zero_delay": zero_delay_params(p.plant, p.h),
+            "model2": {
+                d: expected_model2_params(p.plant, Scenario(name, d, 2).profile()) for d in DELAYS
+            },
+        }
+    return out
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", desc="reproduce", dynamic_ncols=True, disable=not enabled)
+
+
+def _reproduce_inproc(scenarios, out: Path, rec_dir: Path | None, jobs: int, bar, rrd_all: bool = False) -> list[dict]:
+    jobs_list = [(i, s, None if rec_dir is None else str(rec_dir), str(out), rrd_all) for i, s in enumerate(scenarios)]
+    if jobs == 1:
+        rows = []
+        for j in jobs_list:
+            rows.append(run_row(j))
+            bar.update()
+        return rows
+    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+        rows = []
+        for row in pool.map(run_row, jobs_list, chunksize=8):
+            rows.append(row)
+            bar.update()
+    return rows
+
+
+def _reproduce_zenoh(scenarios, out: Path, rec_dir: Path, jobs: int, bar) -> list[dict]:
+    from jitterloop.services.deploy.launcher import run_stacks
+
+    work = out / "services"
+    done = run_stacks(scenarios, rec_dir, work, jobs=jobs, on_run=lambda i, sc, rec: bar.update())
+    rows = []
+    for index, scenario, rec in done:
+        mcap = Path(rec["mcap"])
+        recording = read_recording(mcap)
+        if recording.warnings:
+            raise RuntimeError(f"recording {mcap} is damaged: {'; '.join(recording.warnings)}")
+        rows.append(row_from_log(scenario, runlogs(recording), os.path.relpath(mcap, out)))
+    shutil.rmtree(work, ignore_errors=True)  # service logs: kept only when something failed
+    return rows
+
+
+def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = True,
+              transport: str = "zenoh", record: bool = True, rrd_all: bool = False) -> dict:
+    """Run the 16 paper runs for seeds ``0..seeds-1``; write ``out/report.json``.
+
+    Parameters
+    ----------
+    seeds : int
+    out : Path
+        Output folder (recordings under ``out/recordings``).
+    jobs : int, optional
+        Parallel workers (in process) or service stacks (zenoh); default one
+        per core.
+    progress : bool
+        Show a progress bar.
+    transport : str
+        ``zenoh`` or ``inproc``.
+    record : bool
+        Write recordings (always, for ``zenoh``).
+    rrd_all : bool
+        In process: a Rerun ``.rrd`` for every run, not only for seed 0
+        (the recorder of the ``zenoh`` transport always writes both).
+
+    Returns
+    -------
+    dict
+        The report (plus ``summary_text``, Tables 1-5 as Markdown).
+    """
+    if transport not in TRANSPORTS:
+        raise ValueError(f"--transport: expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
+    scenarios = paper_scenarios(range(seeds))
+    jobs = jobs or os.cpu_count() or 1
+    out.mkdir(parents=True, exist_ok=True)
+    rec_dir = out / "recordings" if (record or transport == "zenoh") else None
+    if rec_dir is not None:
+        rec_dir.mkdir(parents=True, exist_ok=True)
+    with _progress(len(scenarios), progress) as bar:
+        if transport == "inproc":
+            rows = _reproduce_inproc(scenarios, out, rec_dir, jobs, bar, rrd_all)
+        else:
+            rows = _reproduce_zenoh(scenarios, out, rec_dir, jobs, bar)
+    report = {
+        "runs": rows,
+        "theory": theory_block(),
+        "config": {"seeds": seeds, "transport": transport, "clock": "virtual",
+                   "n_samples": scenarios[0].n_samples if scenarios else 0,
+                   "bitrate": scenarios[0].bitrate if scenarios else None},
+    }
+    (out / "report.json").write_text(json.dumps(report, indent=1))
+    report["summary_text"] = format_tables(summarize(rows), report["theory"])
+    return report

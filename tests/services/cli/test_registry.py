@@ -1,0 +1,25 @@
+"""jitterloop.services.cli: one registry of commands, one module a command."""
+
+import argparse
+import importlib
+
+import pytest
+
+from jitterloop.services.cli.main import COMMANDS, build_parser
+
+
+@pytest.mark.parametrize("module", sorted(set(COMMANDS.values())))
+def test_each_module_registers_exactly_the_commands_the_registry_gives_it(module):
+    parser = argparse.ArgumentParser(prog="jitterloop")
+    sub = parser.add_subparsers(dest="command")
+    importlib.import_module("jitterloop.services.cli." + module).register(sub)
+    assert set(sub.choices) == {c for c, m in COMMANDS.items() if m == module}
+
+
+def test_a_command_s_parser_imports_only_its_own_module():
+    parser = build_parser("report")
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == {"report"}
+    full = build_parser(None)
+    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(sub.choices) == list(COMMANDS)

@@ -1,0 +1,72 @@
+"""Item 5: configuration errors name the field and the file, before any service starts."""
+
+import pytest
+
+from jitterloop.services.deploy.access_control import write_credentials, write_key_file
+from jitterloop.services.deploy.service_config import ConfigError, load_service_config
+
+BASE = 'prefix = "jl"\n[run]\nscenarios = [ { plant = "first", delay = "ref", model = 1 %s } ]\n'
+
+
+@pytest.mark.parametrize("extra, field, what", [
+    (', plant = "third"', None, None),
+    (', h = 0', "run.scenarios[0].h", "> 0"),
+    (', h = -1.0', "run.scenarios[0].h", "> 0"),
+    (', bitrate = 123', "run.scenarios[0].bitrate", ""),
+    (', bitrate = "fast"', "run.scenarios[0].bitrate", "integer"),
+    (', n_samples = 0', "run.scenarios[0].n_samples", ">= 1"),
+    (', half_period = 0', "run.scenarios[0].half_period", ">= 1"),
+    (', half_period = 2.5', "run.scenarios[0].half_period", "whole number"),
+    (', loop = "l9"', "run.scenarios[0].loop", "unknown loop"),
+    (', noise_std = -1.0', "run.scenarios[0].noise_std", ">= 0"),
+    (', delay = "rd75", h = 0.001', "run.scenarios[0]", ""),
+])
+def test_scenario_errors(tmp_path, extra, field, what):
+    f = tmp_path / "c.toml"
+    if extra.startswith(', plant'):
+        f.write_text(BASE.replace('plant = "first", ', '') % extra)
+        field, what = "run.scenarios[0].plant", "unknown plant"
+    elif "delay =" in extra:
+        f.write_text(BASE.replace('delay = "ref", ', '') % extra)
+    else:
+        f.write_text(BASE % extra)
+    with pytest.raises(ConfigError) as e:
+        load_service_config(f, env={})
+    assert str(f) in str(e.value) and f"'{field}" in str(e.value) and what in str(e.value)
+
+
+def _cfg(tmp_path, text):
+    f = tmp_path / "c.toml"
+    f.write_text('prefix = "jl"\n' + text)
+    return f
+
+
+def test_security_errors(tmp_path):
+    for text, field in [('[security]\nsecoc = true\n', "security.key_file"),
+                        ('[security]\nkey_file = "missing.key"\n', "security.key_file"),
+                        ('[security]\ncredentials = "nope.txt"\n', "security.credentials"),
+                        ('[security]\nmac = 1\n', "security.mac"),
+                        ('[actuator]\nwatchdog = 0\n', "actuator.watchdog"),
+                        ('[actuator]\nfail_safe = "drop"\n', "actuator.fail_safe"),
+                        ('[controller]\ncheckpoint_dir = 3\n', "controller.checkpoint_dir")]:
+        f = _cfg(tmp_path, text)
+        with pytest.raises(ConfigError, match=f"{f}: field '{field}'"):
+            load_service_config(f, env={})
+    (tmp_path / "short.key").write_text("00ff")
+    with pytest.raises(ConfigError, match="at least 16 bytes"):
+        load_service_config(_cfg(tmp_path, '[security]\nkey_file = "short.key"\n'), env={})
+
+
+def test_security_sections_parse_and_default_off(tmp_path):
+    assert not load_service_config(_cfg(tmp_path, ""), env={}).security.secoc
+    write_key_file(tmp_path / "k.key")
+    write_credentials(tmp_path / "users.txt", ["sensor", "controller", "coordinator"])
+    c = load_service_config(_cfg(tmp_path, '[security]\nkey_file = "k.key"\ncredentials = "users.txt"\n'
+                                           '[actuator]\nwatchdog = 1.5\nfail_safe = 0.0\n'
+                                           '[controller]\ncheckpoint_dir = "ckpt"\n'), env={})
+    s = c.security
+    assert s.secoc and s.key_file == str(tmp_path / "k.key") and s.watchdog == 1.5 and s.fail_safe == 0.0
+    assert s.checkpoint_dir == str(tmp_path / "ckpt")
+    assert any("usrpwd/user" in x for x in c.session_options("sensor").cfg)
+    with pytest.raises(ValueError, match="no credentials for service 'plant'"):
+        c.session_options("plant")

@@ -1,0 +1,36 @@
+"""jitterloop.services.loop: the wiring checks and the paper's scenario builder."""
+
+import pytest
+
+from jitterloop.services.loop.scenario import LINKS, N_SAMPLES, Scenario, build_loop, build_nodes, paper_scenarios
+from jitterloop.services.loop.wiring import Link, Wiring, WiringError
+
+
+def test_paper_scenarios_are_the_sixteen_cells_per_seed():
+    runs = paper_scenarios(range(2))
+    assert len(runs) == 32 and len(set(runs)) == 32
+    assert {(s.plant, s.delay, s.model) for s in runs} == {
+        (p, d, m) for p in ("first", "second") for d in ("ref", "rd75", "rd100", "gam") for m in (1, 2)}
+    assert all(s.n_samples == N_SAMPLES == 83 for s in runs)
+
+
+def test_build_loop_wires_five_nodes_with_every_input_fed():
+    wiring = build_loop(Scenario("first", "ref", 1))
+    assert sorted(wiring.nodes) == ["actuator", "bus", "controller", "plant", "sensor"]
+    assert wiring.fanout[("sensor", "tx")] == [("bus", "tx_sensor")]
+    assert wiring.fanout[("bus", "rx_actuator")] == [("actuator", "rx")]
+    assert sum(len(v) for v in wiring.fanout.values()) == len(LINKS)
+
+
+def test_wiring_rejects_duplicates_unknown_nodes_and_unfed_inputs():
+    nodes = build_nodes(Scenario("first", "ref", 1))
+    with pytest.raises(WiringError, match="duplicate node name 'sensor'"):
+        Wiring(nodes + [nodes[0]], LINKS)
+    with pytest.raises(WiringError, match="unknown node 'nobody'"):
+        Wiring(nodes, LINKS + ("nobody.x -> plant.u",))
+    with pytest.raises(WiringError, match="is not fed by any link"):
+        Wiring(nodes, tuple(t for t in LINKS if not t.endswith("-> plant.u")))
+    with pytest.raises(WiringError, match="has no input port 'nope'"):
+        Wiring(nodes, LINKS + ("sensor.tx -> plant.nope",))
+    with pytest.raises(WiringError, match="expected 'node.port -> node.port'"):
+        Link.parse("sensor.tx bus.tx_sensor")

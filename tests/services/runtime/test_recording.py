@@ -1,0 +1,322 @@
+"""jitterloop.services.runtime.recording: MCAP + Rerun writer; jitterloop.services.cli.record: view."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from jitterloop.analysis.recording import read_recording, runlogs
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.services import cli_record
+from jitterloop.services.cli import main
+from jitterloop.services.loop.scenario import Scenario, build_loop
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.runtime.recording import CHANNEL_FIELDS, RecordingWriter, channel_schema
+
+SCENARIO = Scenario("first", "rd75", 2, 0)
+TOPICS = {"/sensor/sample", "/controller/control", "/actuator/applied", "/bus/bus", "/plant/plant_init"}
+RERUN = str(Path(sys.executable).parent / "rerun")
+ENV = dict(os.environ, CI="1")
+
+
+def metadata(sc: Scenario) -> dict:
+    return {"plant": sc.plant, "delay": sc.delay, "model": sc.model, "seed": sc.seed, "h": sc.period,
+            "order": sc.preset.plant.order, "bitrate": sc.bitrate}
+
+
+@pytest.fixture(scope="module")
+def telemetry():
+    return InProcessRuntime(build_loop(SCENARIO)).run().telemetry
+
+
+@pytest.fixture(scope="module")
+def recorded(telemetry, tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    with RecordingWriter(d / "run.mcap", d / "run.rrd", metadata(SCENARIO), chunk_size=4096) as w:
+        for node, rec in telemetry:
+            w.add(node, rec)
+    return d / "run.mcap", d / "run.rrd"
+
+
+# -- a small JSON-schema checker (the jsonschema package is not installed) ---------
+
+def _type_ok(value, t) -> bool:
+    if isinstance(t, list):
+        return any(_type_ok(value, x) for x in t)
+    return {
+        "object": isinstance(value, dict),
+        "array": isinstance(value, list),
+        "string": isinstance(value, str),
+        "integer": isinstance(value, int) and not isinstance(value, bool),
+        "number": isinstance(value, (int, float)) and not isinstance(value, bool),
+        "boolean": isinstance(value, bool),
+        "null": value is None,
+    }[t]
+
+
+def check(value, schema, where="$") -> list[str]:
+    """Errors of ``value`` against the subset of JSON schema our schemas use."""
+    errs = []
+    if "type" in schema and not _type_ok(value, schema["type"]):
+        return [f"{where}: {value!r} is not of type {schema['type']}"]
+    if "const" in schema and value != schema["const"]:
+        errs.append(f"{where}: {value!r} != {schema['const']!r}")
+    if "pattern" in schema and isinstance(value, str) and not re.search(schema["pattern"], value):
+        errs.append(f"{where}: {value!r} does not match {schema['pattern']}")
+    if isinstance(value, dict):
+        for key in schema.get("required", ()):
+            if key not in value:
+                errs.append(f"{where}: missing {key!r}")
+        props = schema.get("properties", {})
+        for key, v in value.items():
+            if key in props:
+                errs += check(v, props[key], f"{where}.{key}")
+            else:
+                pats = [s for p, s in schema.get("patternProperties", {}).items() if re.search(p, key)]
+                for s in pats:
+                    errs += check(v, s, f"{where}.{key}")
+                if not pats and schema.get("additionalProperties", True) is False:
+                    errs.append(f"{where}: unexpected {key!r}")
+    if isinstance(value, list) and "items" in schema:
+        for i, v in enumerate(value):
+            errs += check(v, schema["items"], f"{where}[{i}]")
+    return errs
+
+
+# -- round trip ---------------------------------------------------------------
+
+def test_round_trip_records_and_runlog_exact(telemetry, recorded):
+    rec = read_recording(recorded[0])
+    assert rec.ok and not rec.truncated and rec.corrupted_chunks == 0
+    assert rec.records == telemetry  # same nodes, same dicts, same order
+    a = runlogs(rec)
+    b = runlog_from_telemetry(telemetry, SCENARIO.period, SCENARIO.preset.plant.order)
+    for f in ("k", "t", "r", "y", "u", "t_apply", "tau", "theta", "x0"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.names == b.names == ("a1", "b1", "b2") and a.h == b.h and a.singular == b.singular
+    assert rec.metadata["h"] == SCENARIO.period and rec.metadata["plant"] == "first"
+
+
+def test_mcap_reader_channels_schemas_and_every_message_valid(telemetry, recorded):
+    with open(recorded[0], "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == len(telemetry)
+        assert summary.statistics.chunk_count > 1  # small chunks
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert set(topics) == TOPICS
+        for topic, c in topics.items():
+            s = summary.schemas[c.schema_id]
+            ch = topic.rsplit("/", 1)[-1]
+            assert (c.message_encoding, s.encoding, s.name) == ("json", "jsonschema", f"jitterloop.{ch}")
+            assert c.metadata == {"node": topic.split("/")[1], "ch": ch}
+            assert json.loads(s.data) == channel_schema(ch)
+        n = 0
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            doc = json.loads(message.data)
+            assert check(doc, json.loads(schema.data)) == [], channel.topic
+            assert message.log_time == message.publish_time == round(doc["t"] * 1e9)
+            n += 1
+        assert n == len(telemetry)
+        meta = list(reader.iter_metadata())
+        assert [m.name for m in meta] == ["jitterloop.run"]
+        assert json.loads(meta[0].metadata["h"]) == SCENARIO.period
+
+
+def test_schemas_are_documented_and_self_consistent():
+    for ch, fields in CHANNEL_FIELDS.items():
+        s = channel_schema(ch)
+        assert s["title"] == f"jitterloop.{ch}" and s["additionalProperties"] is True
+        assert set(s["properties"]) == {"ch", "t", *(f.rstrip("?") for f in fields)}
+    fb = channel_schema("brand_new")
+    assert fb["required"] == ["ch"] and fb["properties"]["ch"]["const"] == "brand_new"
+
+
+def test_unknown_channel_nonfinite_bytes_numpy_and_wall_stamps(tmp_path):
+    path = tmp_path / "x.mcap"
+    odd = {"ch": "wobble", "t": 1.5, "v": float("nan"), "w": [1.0, float("inf"), -float("inf")],
+           "raw": b"\x00\xab", "n": np.int64(3), "arr": np.array([0.5, 2.0]), "wall_t": 1.7e9, "s": "text"}
+    with RecordingWriter(path, metadata={"h": 1.0}) as w:
+        w.add("probe", odd)
+        w.add("probe", {"ch": "nostamp", "x": 1})  # no "t": gets the last time seen
+    rec = read_recording(path)
+    (n1, r1), (n2, r2) = rec.records
+    assert n1 == n2 == "probe"
+    assert math.isnan(r1["v"]) and r1["w"] == [1.0, math.inf, -math.inf]
+    assert r1["raw"] == "00ab" and r1["n"] == 3 and r1["arr"] == [0.5, 2.0] and r1["wall_t"] == 1.7e9
+    assert r2 == {"ch": "nostamp", "x": 1}
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages():
+            doc = json.loads(message.data)  # strict JSON: no NaN tokens
+            assert check(doc, json.loads(schema.data)) == []
+            assert message.log_time == 1_500_000_000
+    with pytest.raises(ValueError, match="channel name"):
+        RecordingWriter(tmp_path / "y.mcap", metadata={}).add("n", {"t": 0.0})
+
+
+def test_never_overwrites(tmp_path):
+    old = tmp_path / "old.mcap"
+    old.write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match="old.mcap"):
+        RecordingWriter(old, metadata={})
+    assert old.read_bytes() == b"precious"
+    rrd = tmp_path / "old.rrd"
+    rrd.write_bytes(b"precious too")
+    with pytest.raises(FileExistsError, match="old.rrd"):
+        RecordingWriter(tmp_path / "new.mcap", rrd, metadata={})
+    assert rrd.read_bytes() == b"precious too" and not (tmp_path / "new.mcap").exists()
+
+
+def test_add_is_thread_safe(tmp_path):
+    path = tmp_path / "threads.mcap"
+    w = RecordingWriter(path, metadata={"h": 1.0}, chunk_size=2048)
+
+    def run(i):
+        for k in range(300):
+            w.add(f"n{i}", {"ch": "tick", "t": k * 0.01, "k": k})
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    w.close()
+    w.close()  # idempotent
+    rec = read_recording(path)
+    assert rec.ok and len(rec.records) == 1200
+    for i in range(4):
+        assert [r["k"] for n, r in rec.records if n == f"n{i}"] == list(range(300))
+
+
+def test_a_crash_loses_at_most_the_open_chunk(tmp_path):
+    """kill -9 the writing process: the file is read up to its last complete chunk."""
+    path = tmp_path / "crash.mcap"
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        sys.path.insert(0, {str(Path(__file__).resolve().parents[3])!r})
+        from jitterloop.services.runtime.recording import RecordingWriter
+        w = RecordingWriter({str(path)!r}, metadata={{"h": 0.33}}, chunk_size=4096, chunk_span=1e9)
+        for k in range(2000):
+            w.add("sensor", {{"ch": "sample", "k": k, "t": k * 0.33, "t_sent": k * 0.33, "y": k * 0.5}})
+        print(w.count, flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=ENV, timeout=60)
+    assert proc.returncode == -9, proc.stderr
+    rec = read_recording(path)
+    assert rec.truncated and rec.corrupted_chunks == 0
+    assert any("not closed" in w for w in rec.warnings)
+    ks = [r["k"] for _, r in rec.records]
+    assert ks == list(range(len(ks)))  # a prefix, nothing damaged
+    per_record = len(b'{"ch":"sample","k":1999,"t":659.67,"t_sent":659.67,"y":999.5}') + 31
+    assert 2000 - len(ks) <= 4096 // (per_record - 20) + 1  # at most one chunk's worth is lost
+
+
+def test_flush_then_copy_reads_everything_so_far(tmp_path):
+    path = tmp_path / "live.mcap"
+    with RecordingWriter(path, metadata={"h": 1.0}) as w:
+        for k in range(50):
+            w.add("sensor", {"ch": "sample", "k": k, "t": float(k), "t_sent": float(k), "y": 0.0})
+        w.flush()
+        shutil.copy(path, tmp_path / "snapshot.mcap")  # what a crash now would leave
+    snap = read_recording(tmp_path / "snapshot.mcap")
+    assert snap.truncated and [r["k"] for _, r in snap.records] == list(range(50))
+
+
+# -- Rerun ---------------------------------------------------------------------
+
+def test_rrd_verifies_and_holds_the_entities(recorded):
+    rrd = recorded[1]
+    proc = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, env=ENV, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(rrd)
+    (store,) = reader.recordings()
+    assert store.application_id == "jitterloop"
+    assert reader.blueprints()
+    rows: dict[str, int] = {}
+    for chunk in reader.stream().collect().stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+        if not chunk.is_static:
+            assert "sim_time" in chunk.timeline_names
+    n = SCENARIO.n_samples
+    for e in ("/loop/y", "/loop/r", "/loop/u", "/loop/tau", "/rls/theta/a1", "/rls/theta/b1", "/rls/theta/b2"):
+        assert rows.get(e) == n, (e, rows)
+    assert rows["/bus/load"] == 2 * n  # one point per delivered frame
+
+
+def test_bus_load_is_bits_over_bitrate_and_window(tmp_path):
+    path = tmp_path / "load.rrd"
+    with RecordingWriter(tmp_path / "load.mcap", path, {"h": 1.0, "bitrate": 1000}) as w:
+        for i in range(4):  # 100 bits every 0.5 s: 200 bits per 1 s window
+            w.add("bus", {"ch": "bus", "t": 0.5 * i, "bits": 100, "id": 1, "sender": "s", "k": i, "t_sample": 0.0,
+                          "t_queued": 0.0, "t_start": 0.0, "retries": 0, "data": ""})
+    import rerun as rr
+
+    (chunk,) = [c for c in rr.chunk.RrdReader(path).stream().collect().stream() if c.entity_path == "/bus/load"]
+    batch = chunk.to_record_batch()
+    col = [c for c in batch.schema.names if "scalars" in c.lower()][0]
+    values = [v[0] for v in batch.column(col).to_pylist()]
+    assert values == pytest.approx([0.1, 0.2, 0.2, 0.2])
+
+
+# -- jitterloop view -------------------------------------------------------------
+
+def test_view_print_shows_rrd_print(recorded, capfd, monkeypatch):
+    monkeypatch.setenv("CI", "1")
+    assert main(["view", "--print", str(recorded[1])]) == 0
+    assert "jitterloop" in capfd.readouterr().out
+
+
+def test_view_without_display_says_how(recorded, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.setattr(subprocess, "call", lambda *a, **k: pytest.fail("the viewer must not start"))
+    assert main(["view", str(recorded[1])]) == 1
+    err = capsys.readouterr().err
+    assert "no display" in err and "rerun run.rrd" in err and "--print" in err
+    assert main(["view", str(recorded[1].with_name("missing.rrd"))]) == 2
+
+
+def test_view_spawns_the_venv_rerun(recorded, monkeypatch):
+    calls = []
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(subprocess, "call", lambda argv, **k: calls.append(argv) or 0)
+    assert main(["view", str(recorded[1])]) == 0
+    assert calls == [[cli_record.rerun_executable(), str(recorded[1])]]
+    assert Path(calls[0][0]).name == "rerun"
+
+
+def test_a_failing_view_never_costs_the_record(tmp_path, monkeypatch):
+    from jitterloop.services import recording
+
+    def boom(self, node, rec):
+        raise RuntimeError("viewer sink down")
+
+    monkeypatch.setattr(recording._RerunSink, "add", boom)
+    with RecordingWriter(tmp_path / "a.mcap", tmp_path / "a.rrd", {"h": 1.0}) as w:
+        for k in range(20):
+            w.add("sensor", {"ch": "sample", "k": k, "t": float(k), "t_sent": float(k), "y": 0.0})
+    assert len(w.errors) == 1 and "viewer sink down" in w.errors[0]
+    assert len(read_recording(tmp_path / "a.mcap").records) == 20
+
+
+def test_a_failed_open_leaves_no_files(tmp_path):
+    with pytest.raises(TypeError, match="not JSON-serialisable"):
+        RecordingWriter(tmp_path / "b.mcap", tmp_path / "b.rrd", {"h": 1.0, "note": object()})
+    assert list(tmp_path.iterdir()) == []
