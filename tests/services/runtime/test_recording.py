@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 
 from jitterloop.analysis.recording import read_recording, runlogs
 from jitterloop.analysis.runlog import runlog_from_telemetry
-from jitterloop.services import cli_record
+from jitterloop.services.cli import record as cli_record
 from jitterloop.services.cli import main
 from jitterloop.services.loop.scenario import Scenario, build_loop
 from jitterloop.services.runtime.inproc import InProcessRuntime
@@ -303,7 +303,7 @@ def test_view_spawns_the_venv_rerun(recorded, monkeypatch):
 
 
 def test_a_failing_view_never_costs_the_record(tmp_path, monkeypatch):
-    from jitterloop.services import recording
+    from jitterloop.services.runtime import recording
 
     def boom(self, node, rec):
         raise RuntimeError("viewer sink down")
