@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
+
 __all__ = ["register"]
 
 
@@ -59,7 +61,8 @@ def register(subparsers) -> None:
     p.add_argument("scenario", help="chaos scenario name (an unknown name lists the valid ones)")
     p.add_argument("--plant", default="first", help="plant preset (default first; kill9 uses second unless --keep-plant)")
     p.add_argument("--keep-plant", action="store_true", help="kill9: keep --plant")
-    p.add_argument("--delay", default="ref", help="delay profile (default ref)")
+    p.add_argument("--delay", default="ref", choices=tuple(DELAY_PROFILES), metavar="PROFILE",
+                   help="delay profile (default ref): " + profiles_help())
     p.add_argument("--model", type=int, default=2, choices=(1, 2))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/chaos", help="folder for the report (default runs/chaos)")

@@ -7,6 +7,9 @@ from pathlib import Path
 
 from jitterloop.services.cli.common import CliError, default_out, fresh_dir
 
+from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
+from jitterloop.plant.paper import N_SAMPLES
+
 __all__ = ["register"]
 
 
@@ -68,7 +71,8 @@ def _run_shared_bus(args) -> int:
     out = fresh_dir(args.out or default_out("run"))
     (out / "recordings").mkdir(parents=True)
     meta = recording_metadata(loops[0], 0, "virtual", 1.0)
-    meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order} for sc in loops}
+    meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order,
+                               "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
     mcap = out / "recordings" / "shared-bus.mcap"
     with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
         run = run_shared_bus(loops, DEFAULT_BACKGROUND, bitrate=args.bitrate, seed=args.seed, on_telemetry=writer.add)
@@ -100,11 +104,12 @@ def register(subparsers) -> None:
         ),
     )
     p.add_argument("--plant", choices=("first", "second"), default="first", help="plant preset (default first)")
-    p.add_argument("--delay", default="ref", help="delay profile: ref, rd75, rd100, gam, file (default ref)")
+    p.add_argument("--delay", default="ref", choices=tuple(DELAY_PROFILES), metavar="PROFILE",
+                   help="delay profile (default ref): " + profiles_help())
     p.add_argument("--delay-file", default=None, help="CSV with a 'tau' column (seconds) for --delay file")
     p.add_argument("--model", type=int, choices=(1, 2), default=1, help="1: ignores the delay; 2: fractional dead-time")
     p.add_argument("--seed", type=int, default=0, help="seed of the delay sequence (default 0)")
-    p.add_argument("--samples", type=int, default=83, help="number of samples (default 83)")
+    p.add_argument("--samples", type=int, default=N_SAMPLES, help=f"number of samples (default {N_SAMPLES})")
     p.add_argument("--bitrate", type=int, default=500_000, help="CAN bitrate: 125000, 250000, 500000 or 1000000")
     p.add_argument("--clock", choices=("virtual", "wall"), default="virtual", help="virtual (default) or wall")
     p.add_argument("--speed", type=float, default=1.0, help="wall clock: simulated seconds per wall second (default 1)")

@@ -112,8 +112,8 @@ def _scenario(path, i: int, d) -> Scenario:
             raise _err(path, f"{where}.{req}", "missing")
     if d["plant"] not in PRESETS:
         raise _err(path, f"{where}.plant", f"unknown plant {d['plant']!r}; valid plants: {', '.join(PRESETS)}")
-    if d["delay"] not in DELAY_PROFILES + ("uniform", "file"):
-        raise _err(path, f"{where}.delay", f"unknown delay profile {d['delay']!r}; valid: {', '.join(DELAY_PROFILES)}, uniform, file")
+    if not isinstance(d["delay"], str) or d["delay"] not in DELAY_PROFILES:
+        raise _err(path, f"{where}.delay", f"unknown delay profile {d['delay']!r}; valid: {', '.join(DELAY_PROFILES)}")
     if d["model"] not in (1, 2):
         raise _err(path, f"{where}.model", f"expected 1 or 2, got {d['model']!r}")
     if "n_samples" in d and not (isinstance(d["n_samples"], int) and not isinstance(d["n_samples"], bool)

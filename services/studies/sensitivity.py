@@ -64,7 +64,6 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.special import gammainc, gammaincinv
 
 from tqdm import tqdm
 from concurrent.futures import ProcessPoolExecutor
@@ -73,7 +72,6 @@ from multiprocessing import get_context
 from jitterloop.analysis.metrics import run_metrics
 from jitterloop.analysis.paper import PAPER_ISE, PAPER_PARAMS
 from jitterloop.analysis.runlog import runlog_from_telemetry
-from jitterloop.plant.delays import GAM_SHAPE, DelayProfile
 from jitterloop.protocol.codec import ACTUATION_IDS, SAMPLE_IDS
 
 from jitterloop.services.nodes.bus import CanBusNode
@@ -81,6 +79,7 @@ from jitterloop.services.nodes.controller import ControllerNode
 from jitterloop.services.loop.scenario import LINKS, Scenario, bus_config, build_nodes, shared_codec
 from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.loop.wiring import Wiring
+from jitterloop.plant.paper import FORGETTING_FACTOR, HALF_PERIOD, INITIAL_POLE, P0
 
 __all__ = [
     "Variant",
@@ -141,12 +140,12 @@ class Variant:
     delay_on: str = "M2"
     delay_from_window: bool = False
     gam_scale: float | None = None
-    half_period: int = 30
+    half_period: int = HALF_PERIOD
     ref_sign: float = 1.0
-    guess_pole: float = 0.5
+    guess_pole: float = INITIAL_POLE
     guess_split: bool = False
-    p0: float = 100.0
-    lam: float = 0.99
+    p0: float = P0
+    lam: float = FORGETTING_FACTOR
     u_limit: float | None = None
     noise_std: float = 0.0
 
@@ -206,12 +205,6 @@ def variant_by_name(name: str) -> Variant:
 
 # -- what a variant changes ---------------------------------------------------
 
-def _gam_ppf(p, h: float, ref: float, scale: float) -> np.ndarray:
-    """``jitterloop.plant.delays``' ``gam`` construction with another gamma scale."""
-    f_hi = gammainc(GAM_SHAPE, (1.0 - ref / h) / scale)
-    return h * (1.0 - scale * gammaincinv(GAM_SHAPE, f_hi * (1.0 - np.asarray(p, float))))
-
-
 def _first_window_sample(scenario) -> int:
     return int(math.ceil(scenario.preset.ise_window[0] / scenario.period - 1e-9))
 
@@ -230,11 +223,11 @@ def variant_delays(variant: Variant, scenario) -> np.ndarray:
     ref = base.ref if variant.ref_offset else 0.0
     u = np.random.default_rng(scenario.seed).random(n)
     if base.name == "gam" and variant.gam_scale is not None:
-        tau = _gam_ppf(u, base.h, ref, variant.gam_scale)
+        tau = replace(base, ref=ref, scale=variant.gam_scale).ppf(u)
     elif ref == base.ref:
         tau = base.ppf(u)
     else:
-        tau = DelayProfile(base.name, base.h, ref, bound=base.bound).ppf(u)
+        tau = replace(base, ref=ref).ppf(u)
     if variant.delay_scale != 1.0:
         tau = ref + variant.delay_scale * (tau - ref)
     if variant.delay_from_window:

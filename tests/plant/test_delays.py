@@ -3,7 +3,19 @@
 import numpy as np
 import pytest
 
-from jitterloop.plant.delays import DELAY_PROFILES, DelayProfile, delay_profile, read_delay_file
+from jitterloop.plant.delays import (
+    DELAY_PROFILES,
+    PAPER_DELAYS,
+    DelayProfile,
+    DelayProfileError,
+    Gam,
+    Rd75,
+    delay_profile,
+    profile_from_spec,
+    profiles_help,
+    read_delay_file,
+    register_delay_profile,
+)
 from jitterloop.plant.lti import preset
 
 N_MC = 200_000
@@ -12,7 +24,80 @@ IDS = ["first", "second"]
 
 
 def test_registry_names():
-    assert DELAY_PROFILES == ("ref", "rd75", "rd100", "gam")
+    assert PAPER_DELAYS == ("ref", "rd75", "rd100", "gam")
+    assert tuple(DELAY_PROFILES) == PAPER_DELAYS + ("uniform", "file")
+    assert all(issubclass(c, DelayProfile) and c.name == n for n, c in DELAY_PROFILES.items())
+
+
+def test_help_lists_every_registered_profile():
+    text = profiles_help()
+    assert all(f"{name}: " in text for name in DELAY_PROFILES)
+
+
+@pytest.mark.parametrize("name, kw", [("ref", {}), ("rd75", {}), ("rd100", {}), ("gam", {}),
+                                      ("gam", {"scale": 0.2, "shape": 3.0}), ("uniform", {"bound": 0.3})])
+def test_spec_round_trip_gives_the_same_profile_and_sequence(name, kw):
+    p = delay_profile(name, 2.8, 8.2e-3, **kw)
+    q = profile_from_spec(p.spec())
+    assert q == p and np.array_equal(q.sequence(50, 7), p.sequence(50, 7))
+
+
+def test_file_profile_spec_carries_its_delays(tmp_path):
+    f = tmp_path / "d.csv"
+    f.write_text("tau\n0.1\n0.2\n0.3\n")
+    p = delay_profile("file", 1.0, 0.0, path=f)
+    spec = p.spec()
+    assert spec["values"] == [0.1, 0.2, 0.3] and spec["path"] == str(f)
+    f.unlink()  # the spec is enough without the file
+    assert np.array_equal(profile_from_spec(spec).sequence(3, None), [0.1, 0.2, 0.3])
+
+
+def test_unknown_profile_or_parameter_names_the_valid_ones():
+    with pytest.raises(DelayProfileError, match="valid profiles: ref, rd75, rd100, gam, uniform, file"):
+        delay_profile("rd50", 1.0, 0.0)
+    with pytest.raises(DelayProfileError, match="unknown parameter.*scale.*it takes none"):
+        delay_profile("rd75", 1.0, 0.0, scale=2.0)
+    with pytest.raises(DelayProfileError, match="expected scale > 0"):
+        delay_profile("gam", 1.0, 0.0, scale=-1.0)
+    with pytest.raises(DelayProfileError, match="expected an object with a 'name'"):
+        profile_from_spec({"h": 1.0})
+
+
+def test_gam_scale_against_scipy_stats_truncated_gamma():
+    """The gam quantile with another scale, against scipy.stats' gamma truncated by hand."""
+    from scipy import stats
+
+    h, ref, shape, scale = 2.8, 8.2e-3, 2.0, 0.2
+    p = Gam(h, ref, shape=shape, scale=scale)
+    q = np.linspace(0.01, 0.99, 25)
+    g = stats.gamma(shape, scale=scale)
+    x = g.ppf(g.cdf(1.0 - ref / h) * (1.0 - q))
+    assert np.allclose(p.ppf(q), h * (1.0 - x), rtol=1e-10, atol=1e-12)
+
+
+def test_a_new_profile_is_one_registered_class():
+    from dataclasses import dataclass
+    from typing import ClassVar
+
+    @dataclass(frozen=True)
+    class Half(DelayProfile):
+        """tau = h / 2."""
+
+        name: ClassVar[str] = "test-half"
+        help: ClassVar[str] = "h / 2"
+
+        def ppf(self, p):
+            return np.full_like(np.asarray(p, float), self.h / 2)
+
+    try:
+        register_delay_profile(Half)
+        prof = delay_profile("test-half", 2.0, 0.0)
+        assert prof.expect(lambda t: t) == pytest.approx(1.0) and prof.bounds == (1.0, 1.0)
+        assert "test-half: h / 2" in profiles_help()
+        with pytest.raises(ValueError, match="registered already"):
+            register_delay_profile(Half)
+    finally:
+        DELAY_PROFILES.pop("test-half", None)
 
 
 @pytest.mark.parametrize("h, ref", PLANTS, ids=IDS)
@@ -176,4 +261,4 @@ def test_unknown_name_lists_the_valid_ones():
 )
 def test_bad_period_or_ref(h, ref, what):
     with pytest.raises(ValueError, match=what):
-        DelayProfile("rd75", h, ref)
+        Rd75(h, ref)
