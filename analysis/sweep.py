@@ -59,6 +59,7 @@ from matplotlib.figure import Figure
 from jitterloop.plant.lti import preset
 
 from jitterloop.analysis.metrics import run_metrics
+from jitterloop.plant.paper import FIRST_ORDER_DESIGN, HALF_PERIOD, N_SAMPLES, SECOND_ORDER_DESIGN
 
 __all__ = [
     "DEFAULT_BOUNDS",
@@ -82,19 +83,18 @@ __all__ = [
     "bench_sweep",
 ]
 
-#: The paper's run: 83 samples, the square wave switching every 30
-#: (``jitterloop.services.loop.scenario.N_SAMPLES``, ``ControllerConfig.half_period``).
-PAPER_SAMPLES = 83
-PAPER_HALF_PERIOD = 30
+#: The paper's run: 83 samples, the square wave switching every 30 (:mod:`jitterloop.plant.paper`).
+PAPER_SAMPLES = N_SAMPLES
+PAPER_HALF_PERIOD = HALF_PERIOD
 
 #: 0 to 100 % of h in steps of 10 %.
 DEFAULT_BOUNDS = tuple(round(0.1 * i, 10) for i in range(11))
 
 #: First-order rise time (s) by basis: closed-loop design pole 0.2 rad/s, or the plant's 0.05 rad/s.
-RISE_TIME = {"design": 2.2 / 0.2, "plant": 2.2 / 0.05}
+RISE_TIME = {"design": 2.2 / -FIRST_ORDER_DESIGN["pole"], "plant": 2.2 / 0.05}
 
 #: Second-order frequency (rad/s) by basis: the design's w_m, or the plant's w_n.
-OMEGA = {"design": 1.8, "plant": math.sqrt(1.5)}
+OMEGA = {"design": SECOND_ORDER_DESIGN["w_m"], "plant": math.sqrt(1.5)}
 
 
 class _Fields:

@@ -26,6 +26,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from jitterloop.plant.paper import FORGETTING_FACTOR
+
 __all__ = ["RlsState", "rls_init", "rls_update"]
 
 
@@ -75,7 +77,7 @@ def rls_init(theta0, p0: float = 100.0) -> RlsState:
 
 
 def rls_update(
-    state: RlsState, phi, y: float, lam: float = 0.99, trace_max: float = 1e4
+    state: RlsState, phi, y: float, lam: float = FORGETTING_FACTOR, trace_max: float = 1e4
 ) -> RlsState:
     """One RLS step with forgetting factor ``lam``.
 

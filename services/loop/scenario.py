@@ -14,7 +14,7 @@ delay the paper prescribes, with the frames' own bus time inside it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 
 from jitterloop.plant.arx import arx_model
 from jitterloop.plant.delays import DelayProfile, delay_profile
@@ -28,11 +28,12 @@ from jitterloop.services.nodes.plant_host import PlantNode
 from jitterloop.services.nodes.pole_placement import design_spec
 from jitterloop.services.nodes.sensor import SensorNode
 from jitterloop.services.loop.wiring import Wiring
+from jitterloop.plant.paper import N_SAMPLES as PAPER_N_SAMPLES
 
 __all__ = ["Scenario", "N_SAMPLES", "LINKS", "BITRATE", "bus_config", "build_nodes", "build_loop", "paper_scenarios"]
 
-#: 83 samples: to t = 232.4 s (first order) and 27.4 s (second order).
-N_SAMPLES = 83
+#: The paper's run length (:data:`jitterloop.plant.paper.N_SAMPLES`).
+N_SAMPLES = PAPER_N_SAMPLES
 
 LINKS = (
     "sensor.read -> plant.read",
@@ -101,6 +102,24 @@ class Scenario:
     @property
     def period(self) -> float:
         return self.preset.h if self.h is None else float(self.h)
+
+    def to_dict(self) -> dict:
+        """Every field as plain values: what a recording stores to be run again (:meth:`from_dict`)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Scenario":
+        """The scenario of :meth:`to_dict`; an unknown or missing field is a ``ValueError`` naming it."""
+        if not isinstance(d, dict):
+            raise ValueError(f"scenario: expected an object, got {type(d).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"scenario: unknown field(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        missing = [f.name for f in fields(cls) if f.name not in d and f.default is MISSING]
+        if missing:
+            raise ValueError(f"scenario: missing field(s) {', '.join(missing)}")
+        return cls(**d)
 
     def profile(self) -> DelayProfile:
         p = self.preset

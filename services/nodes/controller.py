@@ -54,11 +54,12 @@ PREDICTION_BOUND = 10.0
 #: updates per parameter; a younger one (the start-up transient) holds the
 #: last known output instead.
 MIN_UPDATES_TO_PREDICT = 3
+from jitterloop.plant.paper import FORGETTING_FACTOR, HALF_PERIOD, INITIAL_POLE, P0, REFERENCE_AMPLITUDE, U_LIMITS
 
 __all__ = ["square_wave", "initial_guess", "ControllerConfig", "ControllerState", "ControllerNode"]
 
 
-def square_wave(k: int, half_period: int = 30, amplitude: float = 1.0) -> float:
+def square_wave(k: int, half_period: int = HALF_PERIOD, amplitude: float = REFERENCE_AMPLITUDE) -> float:
     """The reference: +amplitude for samples 0..half_period-1, then alternating.
 
     Examples
@@ -69,7 +70,7 @@ def square_wave(k: int, half_period: int = 30, amplitude: float = 1.0) -> float:
     return amplitude if (k // half_period) % 2 == 0 else -amplitude
 
 
-def initial_guess(structure: ArxStructure, pole: float = 0.5) -> np.ndarray:
+def initial_guess(structure: ArxStructure, pole: float = INITIAL_POLE) -> np.ndarray:
     """The rough starting estimate shared by both models.
 
     Every pole at ``pole`` (0.5: stable, no knowledge of the plant's speed),
@@ -116,12 +117,12 @@ class ControllerConfig:
 
     structure: ArxStructure
     spec: DesignSpec
-    lam: float = 0.99
-    p0: float = 100.0
+    lam: float = FORGETTING_FACTOR
+    p0: float = P0
     theta0: tuple[float, ...] | None = None
-    u_limits: tuple[float, float] = (-1000.0, 1000.0)
-    half_period: int = 30
-    reference_amplitude: float = 1.0
+    u_limits: tuple[float, float] = U_LIMITS
+    half_period: int = HALF_PERIOD
+    reference_amplitude: float = REFERENCE_AMPLITUDE
 
     def reference(self, k: int) -> float:
         """``r(k)``: the square wave of this configuration."""

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from jitterloop.plant.paper import FIRST_ORDER_DESIGN, SECOND_ORDER_DESIGN
 
 __all__ = [
     "DesignSpec",
@@ -83,9 +84,10 @@ class DesignSpec:
 
 DESIGN_PRESETS = {
     # first order: closed-loop pole s = -0.2, observer s = -0.4 (rad/s, section 2.2)
-    "first": lambda: ([-0.2], [-0.4]),
+    "first": lambda: ([FIRST_ORDER_DESIGN["pole"]], [FIRST_ORDER_DESIGN["observer"]]),
     # second order: w_m = 1.8 rad/s, zeta_m = 0.7; w_o = 3.6 rad/s, zeta_o = 0.7
-    "second": lambda: (_second_order_poles(1.8, 0.7), _second_order_poles(3.6, 0.7)),
+    "second": lambda: (_second_order_poles(SECOND_ORDER_DESIGN["w_m"], SECOND_ORDER_DESIGN["zeta_m"]),
+                       _second_order_poles(SECOND_ORDER_DESIGN["w_o"], SECOND_ORDER_DESIGN["zeta_o"])),
 }
 
 
