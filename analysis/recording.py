@@ -81,12 +81,14 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Metadata, Schema
 
-from jitterloop.plant.delays import delay_profile
+from jitterloop.plant.delays import DelayProfile, delay_profile, profile_from_spec
 from jitterloop.plant.lti import PRESETS, preset
 
 from jitterloop.analysis.convergence import DEFAULT_ATOL, DEFAULT_RTOL, convergence, theory_params
 from jitterloop.analysis.metrics import RunMetrics, run_metrics
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
+
+from jitterloop.protocol.recording import METADATA_NAME
 
 __all__ = [
     "RecordingError",
@@ -96,11 +98,10 @@ __all__ = [
     "read_recording",
     "runlogs",
     "analyze_recording",
+    "recorded_profile",
     "METADATA_NAME",
 ]
 
-#: The metadata record holding the run configuration (as the writer names it).
-METADATA_NAME = "jitterloop.run"
 
 _MAGIC = b"\x89MCAP0\r\n"
 _REC_HEAD = struct.Struct("<BQ")  # opcode, length
@@ -504,16 +505,43 @@ def _json_safe(obj):
     return obj
 
 
-def _theory(md: dict, log: RunLog):
-    """Theory per parameter from the metadata, or ``None`` when it does not say enough."""
+def recorded_profile(md: dict, h: float, ref: float) -> DelayProfile:
+    """The delay profile a recording's metadata describes.
+
+    Reads ``delay_profile`` (the profile's spec, written since the recording
+    knows its scenario); older recordings name ``delay`` and, for the
+    profiles that need them, ``delay_bound`` (``uniform``) or ``delay_file``
+    (``file``). A parameter the metadata lacks is a :class:`RecordingError`,
+    never a default.
+    """
+    spec = md.get("delay_profile")
+    if spec is not None:
+        try:
+            return profile_from_spec(spec)
+        except (ValueError, TypeError) as exc:
+            raise RecordingError(f"metadata 'delay_profile' is not a delay profile: {exc}") from None
+    name = md.get("delay")
+    if name == "uniform" and md.get("delay_bound") is None:
+        raise RecordingError("metadata names a 'uniform' delay without its 'delay_bound'")
+    if name == "file" and md.get("delay_file") is None:
+        raise RecordingError("metadata names a 'file' delay without its 'delay_file'")
+    bound = md.get("delay_bound")
+    try:
+        return delay_profile(name, h, ref, md.get("delay_file"), 1.0 if bound is None else float(bound))
+    except (ValueError, TypeError, OSError) as exc:
+        raise RecordingError(f"metadata delay {name!r}: {exc}") from None
+
+
+def _theory(md: dict, log: RunLog, warnings: list):
+    """Theory per parameter from the metadata, or ``None`` (with a warning why) when it does not say enough."""
     try:
         p = preset(md["plant"])
         model = int(md["model"])
-        profile = None
-        if model == 2:
-            profile = delay_profile(md["delay"], log.h, p.ref_delay, md.get("delay_file"),
-                                    float(md.get("delay_bound", 1.0)))
+        profile = recorded_profile(md, log.h, p.ref_delay) if model == 2 else None
         th = theory_params(p.plant, log.h, model, profile)
+    except RecordingError as exc:
+        warnings.append(f"no theory column: {exc}")
+        return None
     except (KeyError, ValueError, TypeError, OSError):
         return None
     return th if set(log.names) <= set(th) else None
@@ -539,10 +567,10 @@ def analyze_recording(recording, rtol: float = DEFAULT_RTOL, atol: float = DEFAU
                              f"expected one of {', '.join(PRESETS)} (the ISE needs the plant)")
     log = runlogs(recording)
     metrics = run_metrics(log, preset(md["plant"]))
-    theory = _theory(md, log)
+    warnings = list(recording.warnings)
+    theory = _theory(md, log, warnings)
     has_theory = theory is not None
     if theory is None:
         theory = log.params()
     conv = convergence(log, theory, rtol=rtol, atol=atol)
-    return RecordingAnalysis(recording.path, md, log, metrics, conv, has_theory,
-                             list(recording.warnings), recording.truncated)
+    return RecordingAnalysis(recording.path, md, log, metrics, conv, has_theory, warnings, recording.truncated)

@@ -9,7 +9,8 @@ Zenoh. Modules, from the wire up:
 - :mod:`jitterloop.protocol.bit_timing`: bit rates, frame and error-frame bus time.
 - :mod:`jitterloop.protocol.arbitration`: who wins the bus.
 - :mod:`jitterloop.protocol.codec`: the loop messages of ``jitterloop.dbc``.
-- :mod:`jitterloop.protocol.keys`: Zenoh key expressions.
+- :mod:`jitterloop.protocol.keys`: Zenoh key expressions (:class:`LoopKeys`).
+- :mod:`jitterloop.protocol.recording`: names the recording writer and readers share.
 """
 
 from jitterloop.protocol.frame import MAX_DATA_LENGTH, MAX_EXTENDED_ID, MAX_STANDARD_ID, CanFrame, FrameError
@@ -66,7 +67,8 @@ from jitterloop.protocol.codec import (
     load_database,
     quantize,
 )
-from jitterloop.protocol.keys import DEFAULT_PREFIX, KeyExprError, Keys, validate_chunk, validate_prefix
+from jitterloop.protocol.keys import DEFAULT_PREFIX, KeyExprError, LoopKeys, validate_chunk, validate_prefix
+from jitterloop.protocol.recording import METADATA_NAME, RECORDING_FORMAT
 
 __all__ = [
     # frame
@@ -132,9 +134,12 @@ __all__ = [
     "COUNTER_MODULO",
     "DBC_RESOURCE",
     # keys
-    "Keys",
+    "LoopKeys",
     "KeyExprError",
     "DEFAULT_PREFIX",
     "validate_prefix",
     "validate_chunk",
+    # recording
+    "METADATA_NAME",
+    "RECORDING_FORMAT",
 ]

@@ -103,6 +103,8 @@ def test_every_module_declares_and_documents_its_public_surface():
     for pkg in ("jitterloop." + name for name in ALLOWED):
         package = importlib.import_module(pkg)
         for info in pkgutil.walk_packages(package.__path__, pkg + "."):
+            if info.name.endswith(".__main__"):
+                continue  # runs the command line when imported
             mod = importlib.import_module(info.name)
             if not mod.__doc__:
                 problems.append(f"{info.name}: no module docstring")

@@ -34,6 +34,7 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
+from jitterloop.protocol.keys import LoopKeys
 from jitterloop.protocol.secoc import SecOC, load_key
 
 from jitterloop.services.runtime.checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint, plant_state_from_json,
@@ -85,7 +86,7 @@ def acl_config(prefix: str, users) -> dict:
             continue
         rid, sid = f"deny-put-{node}-{port}", f"not-{owner}"
         rules.append({"id": rid, "permission": "deny", "flows": ["ingress"], "messages": ["put", "delete"],
-                      "key_exprs": [f"{prefix}/port/{node}/{port}"]})
+                      "key_exprs": [LoopKeys(prefix).port(node, port)]})
         subjects.append({"id": sid, "usernames": others})
         policies.append({"rules": [rid], "subjects": [sid]})
     return {"enabled": True, "default_permission": "allow", "rules": rules, "subjects": subjects,

@@ -26,7 +26,8 @@ from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds
 from jitterloop.services.loop.scenario import LINKS
 from jitterloop.services.deploy.service import run_campaign
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
-from jitterloop.services.runtime.zenoh_runtime import Coordinator, LoopKeys
+from jitterloop.services.runtime.zenoh_runtime import Coordinator
+from jitterloop.protocol.keys import LoopKeys
 
 __all__ = ["StackResult", "write_service_config", "run_stack", "run_stacks"]
 

@@ -27,7 +27,8 @@ from jitterloop.services.deploy.router import run_router
 from jitterloop.services.deploy.service_config import ServiceConfig
 from jitterloop.services.runtime.wire import dumps, loads
 from jitterloop.services.runtime.zenoh_config import zenoh_config
-from jitterloop.services.runtime.zenoh_runtime import Coordinator, LoopKeys, NodeHost, wait_matching
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, wait_matching
+from jitterloop.protocol.keys import LoopKeys
 
 __all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata"]
 
@@ -38,13 +39,25 @@ def recording_name(run: int, scenario: Scenario) -> str:
 
 
 def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -> dict:
-    """What a recording says about the run that made it (read by analysis)."""
+    """What a recording says about the run that made it (read by analysis).
+
+    Besides the summary keys the analysis reads (``plant``, ``delay``,
+    ``model``, ``h`` ...), it holds everything needed to run it again:
+    ``scenario`` (:meth:`Scenario.to_dict`), ``delay_profile`` (the
+    profile's :meth:`~jitterloop.plant.delays.DelayProfile.spec`, with a
+    file profile's delays) and ``taus``, the injected delay sequence.
+    """
+    profile = scenario.profile()
     return {
         "run": run, "plant": scenario.plant, "delay": scenario.delay, "model": scenario.model,
         "seed": scenario.seed, "h": scenario.period, "order": scenario.preset.plant.order,
         "bitrate": scenario.bitrate, "loop": scenario.loop, "n_samples": scenario.n_samples,
         "clock": clock, "speed": speed,
         "half_period": ControllerConfig.half_period if scenario.half_period is None else scenario.half_period,
+        "delay_bound": scenario.delay_bound, "delay_file": scenario.delay_file, "noise_std": scenario.noise_std,
+        "delay_profile": profile.spec(),
+        "taus": [float(t) for t in profile.sequence(scenario.n_samples, scenario.seed)],
+        "scenario": scenario.to_dict(),
     }
 
 

@@ -23,7 +23,8 @@ import zenoh
 
 from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
-from jitterloop.services.runtime.zenoh_runtime import Coordinator, LoopKeys, NodeHost, TelemetryCollector
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, TelemetryCollector
+from jitterloop.protocol.keys import LoopKeys
 
 __all__ = ["NODE_NAMES", "node_ports", "node_kinds", "make_factory", "scenario_setup", "run_in_threads", "Campaign"]
 

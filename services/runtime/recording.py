@@ -89,6 +89,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jitterloop.protocol.recording import METADATA_NAME, RECORDING_FORMAT
+
 __all__ = [
     "CHUNK_SIZE",
     "CHUNK_SPAN",
@@ -108,10 +110,8 @@ CHUNK_SIZE = 16 * 1024
 #: Default simulated seconds per chunk at most (what a crash can lose).
 CHUNK_SPAN = 5.0
 
-#: Name of the MCAP metadata record that holds the run configuration.
-METADATA_NAME = "jitterloop.run"
-#: Format tag stored in that metadata record.
-FORMAT = "jitterloop-recording/1"
+#: Format tag stored in the metadata record (:data:`jitterloop.protocol.recording.RECORDING_FORMAT`).
+FORMAT = RECORDING_FORMAT
 #: Rerun points buffered before one columnar send.
 RERUN_BATCH = 4096
 

@@ -43,9 +43,8 @@ import queue
 import threading
 import time
 import uuid
-from dataclasses import dataclass
 
-from jitterloop.protocol.keys import validate_prefix
+from jitterloop.protocol.keys import LoopKeys
 
 from jitterloop.services.nodes.node import PRIORITY, state_digest
 from jitterloop.services.runtime.wire import WireError, decode_message, dumps, encode_message, loads
@@ -64,51 +63,6 @@ REJOIN_RETRY = 0.25
 
 class RuntimeTimeout(RuntimeError):
     """A distributed run stopped making progress."""
-
-
-@dataclass(frozen=True)
-class LoopKeys:
-    """Key expressions of one distributed loop under ``prefix``."""
-
-    prefix: str = "jitterloop"
-
-    def __post_init__(self) -> None:
-        validate_prefix(self.prefix)
-
-    def port(self, node: str, port: str) -> str:
-        return f"{self.prefix}/port/{node}/{port}"
-
-    def telemetry(self, node: str) -> str:
-        return f"{self.prefix}/telemetry/{node}"
-
-    @property
-    def telemetry_all(self) -> str:
-        return f"{self.prefix}/telemetry/*"
-
-    @property
-    def grant(self) -> str:
-        return f"{self.prefix}/clock/grant"
-
-    def grant_to(self, node: str) -> str:
-        return f"{self.prefix}/clock/grant/{node}"
-
-    @property
-    def setup(self) -> str:
-        return f"{self.prefix}/clock/setup"
-
-    def report(self, node: str) -> str:
-        return f"{self.prefix}/clock/report/{node}"
-
-    @property
-    def report_all(self) -> str:
-        return f"{self.prefix}/clock/report/*"
-
-    def alive(self, node: str) -> str:
-        return f"{self.prefix}/alive/{node}"
-
-    @property
-    def alive_all(self) -> str:
-        return f"{self.prefix}/alive/*"
 
 
 def wait_matching(publishers, deadline: float, what: str) -> None:

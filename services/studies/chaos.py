@@ -58,7 +58,8 @@ from jitterloop.services.deploy.service import run_campaign, run_service
 from jitterloop.services.deploy.service_config import load_service_config
 from jitterloop.services.loop.wiring import Wiring
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
-from jitterloop.services.runtime.zenoh_runtime import Coordinator, LoopKeys
+from jitterloop.services.runtime.zenoh_runtime import Coordinator
+from jitterloop.protocol.keys import LoopKeys
 
 __all__ = ["ChaosPlan", "SCENARIOS", "ChaosBus", "ChaosNode", "ChaosReport", "run_chaos", "chaos_plan",
            "run_kill9", "Kill9Result", "ATTACKER", "RECOVERY_TOLERANCE", "RECOVERY_HOLD",

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from jitterloop import protocol
-MODULES = ["frame", "crc", "stuffing", "bit_timing", "arbitration", "codec", "keys"]
+MODULES = ["frame", "crc", "stuffing", "bit_timing", "arbitration", "codec", "keys", "recording"]
 ROOT = Path(protocol.__file__).resolve().parent.parent
 
 
