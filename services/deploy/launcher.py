@@ -29,8 +29,9 @@ from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_po
 from jitterloop.services.runtime.zenoh_runtime import Coordinator
 from jitterloop.protocol.keys import LoopKeys
 
-__all__ = ["StackResult", "write_service_config", "run_stack", "run_stacks"]
+__all__ = ["CHILD_SERVICES", "StackResult", "write_service_config", "run_stack", "run_stacks"]
 
+#: The services a stack starts as processes (the coordinator runs in the caller).
 CHILD_SERVICES = NODE_NAMES + ("recorder",)
 
 

@@ -2,8 +2,9 @@
 
 ``BusFrame`` carries a CAN frame (M1, M2, background) through the bus;
 ``Read``, ``Output`` and ``Applied`` are the physical signal lines between
-the plant and its sensor and actuator. ``Sample`` and ``Command`` are the
-decoded contents of M1 and M2 as the controller and actuator use them.
+the plant and its sensor and actuator. The decoded contents of M1 and M2
+are :class:`jitterloop.protocol.codec.Sample` and
+:class:`~jitterloop.protocol.codec.Actuation`.
 """
 
 from __future__ import annotations
@@ -12,25 +13,7 @@ from dataclasses import dataclass
 
 from jitterloop.protocol.frame import CanFrame
 
-__all__ = ["Sample", "Command", "Read", "Output", "Applied", "BusFrame"]
-
-
-@dataclass(frozen=True, slots=True)
-class Sample:
-    """M1: the sensor's sample ``y(kh)``."""
-
-    k: int
-    t_sample: float
-    y: float
-
-
-@dataclass(frozen=True, slots=True)
-class Command:
-    """M2: the actuation value ``u(k)`` and the order to apply it."""
-
-    k: int
-    t_sample: float
-    u: float
+__all__ = ["Read", "Output", "Applied", "BusFrame"]
 
 
 @dataclass(frozen=True, slots=True)

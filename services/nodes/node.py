@@ -26,7 +26,7 @@ __all__ = ["Send", "Step", "Node", "NO_STEP", "PRIORITY", "state_digest", "drop_
 #: Order of same-instant events (lower first): sample, bus, controller,
 #: actuator, plant, recorder. Runtimes break ties by this, then by
 #: insertion order.
-PRIORITY = {"sensor": 0, "bus": 1, "network": 1, "controller": 2, "actuator": 3, "plant": 4, "recorder": 5}
+PRIORITY = {"sensor": 0, "bus": 1, "controller": 2, "actuator": 3, "plant": 4, "recorder": 5}
 
 
 @dataclass(frozen=True, slots=True)

@@ -27,7 +27,6 @@ Scenarios come from :data:`SCENARIOS` by name.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -54,8 +53,8 @@ from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
 from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.nodes.messages import BusFrame
 from jitterloop.services.nodes.node import Step
-from jitterloop.services.deploy.service import run_campaign, run_service
-from jitterloop.services.deploy.service_config import load_service_config
+from jitterloop.services.deploy.launcher import CHILD_SERVICES
+from jitterloop.services.deploy.service import run_campaign
 from jitterloop.services.loop.wiring import Wiring
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator
@@ -424,13 +423,6 @@ def run_chaos(name: str, scenario: Scenario | None = None, workdir=None, key: by
 
 # -- processes: kill -9 and restart ------------------------------------------------
 
-CHILD_SERVICES = ("sensor", "bus", "controller", "actuator", "plant", "recorder")
-
-
-def serve_child(name: str, config_path) -> int:
-    """``python -m jitterloop.services.studies.chaos child NAME --config FILE``: one service, with the
-    configuration's protections (SecOC, watchdog, checkpoint) on its node."""
-    return run_service(name, load_service_config(config_path))
 
 
 @dataclass
@@ -481,7 +473,7 @@ def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
 def _spawn(name: str, config: Path, log: Path) -> subprocess.Popen:
     env = dict(os.environ)
     env.setdefault("CI", "1")
-    cmd = [sys.executable, "-m", "jitterloop.services.studies.chaos", "child", name, "--config", str(config)]
+    cmd = [sys.executable, "-m", "jitterloop.services.cli", "service", name, "--config", str(config)]
     return subprocess.Popen(cmd, stdout=log.open("ab"), stderr=subprocess.STDOUT, env=env, cwd=os.getcwd())
 
 
@@ -563,17 +555,3 @@ def run_kill9(scenario: Scenario, service: str, kill_after: float, workdir, spee
 def _digests(folder: Path) -> dict[str, str]:
     """``path -> sha256`` of every file in ``folder``."""
     return {str(f): hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(Path(folder).glob("*")) if f.is_file()}
-
-
-def _main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m jitterloop.services.studies.chaos")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    c = sub.add_parser("child", help="run one service with the configuration's protections")
-    c.add_argument("name")
-    c.add_argument("--config", required=True, type=Path)
-    args = p.parse_args(argv)
-    return serve_child(args.name, args.config)
-
-
-if __name__ == "__main__":
-    sys.exit(_main())
