@@ -24,10 +24,15 @@ import tempfile
 import time
 from pathlib import Path
 
+from jitterloop.analysis.diagnose.bench import bench_diagnose as diagnose_timings
+from jitterloop.analysis.sweep import bench_sweep as sweep_timings
 from jitterloop.analysis.timing import wall_clock_timing
-
+from jitterloop.services.deploy.launcher import run_stacks
 from jitterloop.services.loop.scenario import Scenario, paper_scenarios
+from jitterloop.services.studies.bench_analyze import bench_analyze as analyze_timings
 from jitterloop.services.studies.experiment import run_inproc
+from jitterloop.services.studies.reproduce import reproduce
+from jitterloop.services.studies.sweep import run_point
 
 __all__ = ["BENCHMARKS", "run_benchmarks"]
 
@@ -52,8 +57,6 @@ def bench_run(quick: bool) -> dict:
 
 
 def bench_inproc100(quick: bool) -> dict:
-    from jitterloop.services.studies.reproduce import reproduce
-
     seeds = 10 if quick else 100
     out = {}
     for record in (False, True):
@@ -66,8 +69,6 @@ def bench_inproc100(quick: bool) -> dict:
 
 
 def bench_zenoh1(quick: bool) -> dict:
-    from jitterloop.services.studies.reproduce import reproduce
-
     res = {}
     for transport in ("inproc", "zenoh"):
         times = []
@@ -83,8 +84,6 @@ def bench_zenoh1(quick: bool) -> dict:
 
 
 def bench_wall(quick: bool) -> dict:
-    from jitterloop.services.deploy.launcher import run_stacks
-
     speed = 10.0
     n = 60 if quick else 300
     with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
@@ -96,23 +95,15 @@ def bench_wall(quick: bool) -> dict:
 
 
 def bench_analyze(quick: bool) -> dict:
-    from jitterloop.services.studies.bench_analyze import bench_analyze as run
-
-    return run(repeat=1 if quick else 3)
+    return analyze_timings(repeat=1 if quick else 3)
 
 
 def bench_sweep(quick: bool) -> dict:
-    from jitterloop.analysis.sweep import bench_sweep as run
-
-    from jitterloop.services.studies.sweep import run_point
-
-    return run(run_point, repeats=1 if quick else 3)
+    return sweep_timings(run_point, repeats=1 if quick else 3)
 
 
 def bench_diagnose(quick: bool) -> dict:
-    from jitterloop.analysis.diagnose.bench import bench_diagnose as run
-
-    rows = run((1_000, 10_000) if quick else (1_000, 10_000, 30_000, 100_000))
+    rows = diagnose_timings((1_000, 10_000) if quick else (1_000, 10_000, 30_000, 100_000))
     return {f"samples_{r['samples']}_s": r["seconds"] for r in rows} | {"target_100k_s": 30}
 
 

@@ -39,6 +39,7 @@ from jitterloop.plant.lti import preset
 from jitterloop.services.loop.scenario import Scenario, build_loop, paper_scenarios
 from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.runtime.recording import RecordingWriter
+from jitterloop.services.deploy.launcher import run_stacks
 from jitterloop.services.deploy.service import recording_metadata, recording_name
 
 __all__ = ["TRANSPORTS", "row_from_log", "run_row", "theory_block", "reproduce"]
@@ -129,8 +130,6 @@ def _reproduce_inproc(scenarios, out: Path, rec_dir: Path | None, jobs: int, bar
 
 
 def _reproduce_zenoh(scenarios, out: Path, rec_dir: Path, jobs: int, bar) -> list[dict]:
-    from jitterloop.services.deploy.launcher import run_stacks
-
     work = out / "services"
     done = run_stacks(scenarios, rec_dir, work, jobs=jobs, on_run=lambda i, sc, rec: bar.update())
     rows = []
