@@ -1,37 +1,27 @@
 """In-process runtime: every node in one event loop, virtual time.
 
 The reference runtime and the fast path for sweeps. Time is virtual and
-owned here alone. The execution model (shared with the Zenoh virtual-clock
-runtime, which must give bit-identical results) is *rounds within an
-instant*:
-
-1. time advances to the earliest pending wake-up ``T``;
-2. round 0: every node whose wake-up is ``T`` runs ``on_timer(T)``;
-3. every message sent in round ``r`` is delivered in round ``r + 1``; in a
-   round a node first runs a timer that fell due at ``T`` (requested during
-   the previous round), then its messages, sorted by (sender priority, sender
-   name, sender's own send counter) - an order that does not depend on how a
-   transport interleaves arrivals;
-4. rounds repeat until no message is left at ``T``, then time advances.
-
-Node priorities (:data:`jitterloop.services.nodes.node.PRIORITY`) make same-instant work
-follow the stated order: sample, bus, controller, actuator, plant.
+owned here alone. The execution model is the one of
+:mod:`jitterloop.services.runtime.schedule` (*rounds within an instant*),
+which the Zenoh virtual-clock runtime calls too and must match to the bit:
+this module only delivers each round's messages in memory and hands the
+telemetry to its sink.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 
-from jitterloop.services.nodes.node import PRIORITY
 from jitterloop.services.loop.wiring import Wiring
+from jitterloop.services.runtime.schedule import Outbox, Rounds, node_round
+from jitterloop.services.runtime.schedule import node_order as _order
 
 __all__ = ["InProcessRuntime", "node_order"]
 
 
 def node_order(wiring: Wiring) -> list[str]:
     """Node names by (priority, name): the order of work within a round."""
-    return sorted(wiring.nodes, key=lambda n: (PRIORITY.get(wiring.nodes[n].kind, 9), n))
+    return _order({n: node.kind for n, node in wiring.nodes.items()})
 
 
 class InProcessRuntime:
@@ -45,9 +35,13 @@ class InProcessRuntime:
         telemetry record as it is made (a recording writer's ``add``).
     keep : bool
         Collect the records in :attr:`telemetry` (default).
+    checkpoints : dict, optional
+        Node name -> checkpoint (an object with ``after_step(node)``, e.g.
+        :class:`jitterloop.services.runtime.checkpoint.NodeCheckpoint`):
+        the runtime persists that node's state after each of its steps.
     """
 
-    def __init__(self, wiring: Wiring, on_telemetry=None, keep: bool = True):
+    def __init__(self, wiring: Wiring, on_telemetry=None, keep: bool = True, checkpoints=None):
         self.wiring = wiring
         self.now = 0.0
         self.telemetry: list[tuple[str, dict]] = []
@@ -58,94 +52,56 @@ class InProcessRuntime:
             self._sink = lambda name, rec: (append((name, rec)), on_telemetry(name, rec))
         else:
             self._sink = on_telemetry
-        self._order = node_order(wiring)
-        self._rank = {n: i for i, n in enumerate(self._order)}
-        self._prio = {n: PRIORITY.get(wiring.nodes[n].kind, 9) for n in wiring.nodes}
-        self._timer: dict[str, float] = {}
-        self._heap: list[tuple[float, str]] = []
-        self._sent = {n: 0 for n in wiring.nodes}
+        self._rounds = Rounds({n: node.kind for n, node in wiring.nodes.items()})
+        self._order = self._rounds.order
+        self._outbox = {n: Outbox(n, node.kind) for n, node in wiring.nodes.items()}
+        self._checkpoints = dict(checkpoints or {})
         self.rounds = 0
         self.events = 0
 
-    def _collect(self, name: str, step, outbox: dict) -> None:
+    def _take(self, name: str, step) -> None:
+        """After a callback of ``name``: record, number and deliver its sends, note its wake-up."""
+        self.events += 1
         if step.telemetry:
             sink = self._sink
             for rec in step.telemetry:
                 sink(name, rec)
         if step.sends:
-            prio = self._prio[name]
+            inbox = self._inbox
             fanout = self.wiring.fanout
-            for send in step.sends:
-                seq = self._sent[name]
-                self._sent[name] = seq + 1
-                for dst, port in fanout.get((name, send.port), ()):
-                    box = outbox.get(dst)
+            for key, port, msg in self._outbox[name].number(step):
+                for dst, dst_port in fanout.get((name, port), ()):
+                    box = inbox.get(dst)
                     if box is None:
-                        box = outbox[dst] = []
-                    box.append(((prio, name, seq), port, send.msg))
-        wake = step.wake
-        if wake is not None and self._timer.get(name) != wake:
-            if not wake >= self.now:
-                raise RuntimeError(f"node {name!r} asked to wake at {wake!r}, before now = {self.now!r}")
-            self._timer[name] = wake
-            heapq.heappush(self._heap, (wake, name))
+                        box = inbox[dst] = []
+                    box.append((key, dst_port, msg))
+        outbox = self._outbox[name]
+        if outbox.ask(step.wake, self.now):
+            self._rounds.set_wake(name, outbox.wake)
+        if self._checkpoints:
+            checkpoint = self._checkpoints.get(name)
+            if checkpoint is not None:
+                checkpoint.after_step(self.wiring.nodes[name])
 
     def run(self, until: float = math.inf) -> "InProcessRuntime":
         """Start every node, then run instants until nothing is pending or ``until``."""
         nodes = self.wiring.nodes
-        outbox: dict = {}
-        for name in self._order:  # the start round
-            self._collect(name, nodes[name].on_start(self.now), outbox)
-        self._instant(outbox, timers=True)
-        heap = self._heap
-        while heap:
-            t = heap[0][0]
-            if t > until:
-                break
-            self.now = t
-            self._instant({}, timers=True)
-        return self
-
-    def _due(self) -> list[str]:
-        due = []
-        heap = self._heap
-        timer = self._timer
-        now = self.now
-        while heap and heap[0][0] <= now:
-            t, name = heapq.heappop(heap)
-            if timer.get(name) == t:
-                del timer[name]
-                due.append(name)
-        return due
-
-    def _instant(self, inbox: dict, timers: bool) -> None:
-        nodes = self.wiring.nodes
-        rank = self._rank
-        now = self.now
-        check_timers = timers
+        rounds = self._rounds
+        take = self._take
+        rnd = rounds.start(self.now)
+        self._inbox = {}
+        for name in rnd.active:  # the start round
+            take(name, nodes[name].on_start(self.now))
+        self.events -= len(rnd.active)  # a start is not counted as an event
         while True:
-            due = self._due() if check_timers else ()
-            check_timers = True
-            if not due and not inbox:
-                return
+            rnd = rounds.next(self._inbox, until)
+            if rnd is None:
+                return self
+            self.now = now = rnd.t
             self.rounds += 1
-            outbox: dict = {}
-            if not inbox and len(due) == 1:
-                active = due
-            elif not due and len(inbox) == 1:
-                active = list(inbox)
-            else:
-                active = sorted(set(due).union(inbox), key=rank.__getitem__)
-            for name in active:
-                node = nodes[name]
-                if name in due:
-                    self.events += 1
-                    self._collect(name, node.on_timer(now), outbox)
-                msgs = inbox.get(name)
-                if msgs:
-                    if len(msgs) > 1:
-                        msgs.sort(key=lambda m: m[0])
-                    for _, port, msg in msgs:
-                        self.events += 1
-                        self._collect(name, node.on_message(now, port, msg), outbox)
-            inbox = outbox
+            current, self._inbox = self._inbox, {}
+            for name in rnd.active:
+                timer = name in rnd.timers
+                if timer:
+                    self._outbox[name].wake = None
+                node_round(nodes[name], now, timer, current.get(name), lambda step, name=name: take(name, step))
