@@ -18,19 +18,24 @@ key                                publisher           subscribers
 masters do): the coordinator grants ``(T, r)`` - an instant and a round - to
 the nodes that have work in it, with the number of messages each must have
 received first. A granted node waits for exactly that many messages stamped
-``(T, r)``, runs its due timer and then its messages in the order of
-:mod:`jitterloop.services.runtime.inproc` (sender priority, sender, sender's counter), publishes
-what it sends stamped ``(T, r + 1)`` and reports how many messages it sent
-per port and its next wake-up. Messages sent in a round are counted before
-the next round is granted, so causality holds and there are no sleeps; the
-result is bit-identical to :class:`jitterloop.services.runtime.inproc.InProcessRuntime`.
+``(T, r)``, runs the per-node step of the round
+(:func:`jitterloop.services.runtime.schedule.node_round`: its due timer, then its
+messages by sender priority, sender, sender's counter), publishes what it
+sends stamped ``(T, r + 1)`` and reports how many messages it sent per port
+and its next wake-up. The coordinator decides the rounds with
+:class:`jitterloop.services.runtime.schedule.Rounds`, the very rule the
+in-process runtime runs; messages sent in a round are counted before the next
+round is granted, so causality holds and there are no sleeps; the result is
+bit-identical to :class:`jitterloop.services.runtime.inproc.InProcessRuntime`.
 
-**Wall clock**: the coordinator publishes a start epoch; every node runs the
-same callbacks on its own monotonic timer (simulated time = elapsed wall time
-x ``speed``) and handles messages when they arrive. Policy for falling
-behind: a late timer fires as soon as it can, with the real time as ``now``;
-nothing is skipped, and every record carries the times the node actually saw,
-so OS and Zenoh timing lands in the recording.
+**Wall clock**: the coordinator publishes a start epoch; every host runs the
+same per-node step paced by its own
+:class:`jitterloop.services.runtime.schedule.WallClock` (simulated time =
+elapsed wall time x ``speed``) and runs a message when it arrives. Policy for
+falling behind (the schedule module's): a late timer fires as soon as it can,
+before a message that waits with it, with the real time as ``now``; nothing
+is skipped, and every record carries the times the node actually saw, so OS
+and Zenoh timing lands in the recording.
 
 Callbacks only enqueue (zenoh-python forbids blocking in them); one thread
 per host does the work.
@@ -46,7 +51,8 @@ import uuid
 
 from jitterloop.protocol.keys import LoopKeys
 
-from jitterloop.services.nodes.node import PRIORITY, state_digest
+from jitterloop.services.nodes.node import state_digest
+from jitterloop.services.runtime.schedule import Outbox, Rounds, WallClock, node_round, run_alone
 from jitterloop.services.runtime.wire import WireError, decode_message, dumps, encode_message, loads
 from jitterloop.services.loop.wiring import Link
 
@@ -184,11 +190,10 @@ class NodeHost:
         run = setup["run"]
         self._served.add(run)
         self.node = self.factory(setup)
-        self._timer = None
-        self._sent_seq = 0
+        self._wall = setup.get("clock", "virtual") == "wall"
+        self._outbox = Outbox(self.name, self.node.kind, late_ok=self._wall)
         self._tel_seq = 0
         self._tel_buf: list = []
-        self._wall = setup.get("clock", "virtual") == "wall"
         self._report.put(dumps({"op": "ready", "node": self.name, "run": run}))
         if setup.get("clock", "virtual") == "virtual":
             self._run_virtual(run)
@@ -218,19 +223,15 @@ class NodeHost:
     def _publish(self, step, T: float, r_next: int, run: int, counts: dict) -> None:
         if step.telemetry:
             self._tel_buf.extend(step.telemetry)
-        for send in step.sends:
-            seq = self._sent_seq
-            self._sent_seq += 1
-            pub = self._pubs.get(send.port)
-            if pub is None:
-                continue  # an unlinked output: nobody listens, as in-process
-            counts[send.port] = counts.get(send.port, 0) + 1
-            pub.put(dumps({"run": run, "t": T, "r": r_next, "src": self.name, "prio": PRIORITY.get(self.node.kind, 9),
-                           "seq": seq, "msg": encode_message(send.msg)}))
-        if step.wake is not None and step.wake != self._timer:
-            if not step.wake >= T and not self._wall:
-                raise RuntimeError(f"node {self.name!r} asked to wake at {step.wake!r}, before now = {T!r}")
-            self._timer = step.wake  # on a wall clock a past wake-up fires at once (the late policy)
+        if step.sends:
+            for (prio, src, seq), port, msg in self._outbox.number(step):
+                pub = self._pubs.get(port)
+                if pub is None:
+                    continue  # an unlinked output: nobody listens, as in-process
+                counts[port] = counts.get(port, 0) + 1
+                pub.put(dumps({"run": run, "t": T, "r": r_next, "src": src, "prio": prio, "seq": seq,
+                               "msg": encode_message(msg)}))
+        self._outbox.ask(step.wake, T)  # on a wall clock a past wake-up fires at once (the late policy)
 
     def _decode_data(self, key: str, payload: bytes, run: int):
         try:
@@ -289,24 +290,13 @@ class NodeHost:
         if start:
             self._publish(node.on_start(T), T, r + 1, run, counts)
         else:
-            if self._timer is not None and self._timer <= T:
-                self._timer = None
-                self._publish(node.on_timer(T), T, r + 1, run, counts)
-            box.sort(key=lambda m: m[0])
-            for _, port, msg in box:
-                self._publish(node.on_message(T, port, msg), T, r + 1, run, counts)
-        t_end, r_end = T, r
-        while not counts and self._timer is not None and self._timer < until:
-            if self._timer == t_end:
-                r_end += 1
-            else:
-                t_end, r_end = self._timer, 0
-            self._timer = None
-            self._publish(node.on_timer(t_end), t_end, r_end + 1, run, counts)
+            node_round(node, T, self._outbox.due(T), box, lambda step: self._publish(step, T, r + 1, run, counts))
+        t_end, r_end = run_alone(node, self._outbox, T, r, until, lambda: counts,
+                                 lambda step, t, r_: self._publish(step, t, r_ + 1, run, counts))
         self._last_tr = (T, r)
         self._flush_telemetry(run)
         return dumps({"op": "report", "node": self.name, "run": run, "t": T, "r": r, "t_end": t_end,
-                      "r_end": r_end, "sent": counts, "wake": self._timer})
+                      "r_end": r_end, "sent": counts, "wake": self._outbox.wake})
 
     def _run_wall(self, run: int, setup: dict) -> None:
         speed = float(setup.get("speed", 1.0))
@@ -335,24 +325,22 @@ class NodeHost:
                                             "instance": self.instance, "telemetry": 0,
                                             "dropped_payloads": self.dropped_payloads, "rejoined": False}))
                     return
-        mono0 = time.monotonic() - (time.time() - epoch)
-        now = lambda: (time.monotonic() - mono0) * speed
+        clock = WallClock(epoch, speed)
+        node, outbox = self.node, self._outbox
         counts: dict[str, int] = {}
-        self._publish(self.node.on_start(max(0.0, now())), max(0.0, now()), 1, run, counts)
+        t0 = max(0.0, clock.now())
+        self._publish(node.on_start(t0), t0, 1, run, counts)
         self._flush_telemetry(run)
         while True:
-            timeout = STALL_TIMEOUT
-            if self._timer is not None:
-                timeout = max(0.0, (self._timer - now()) / speed)
+            timeout = clock.wait(outbox.wake, STALL_TIMEOUT)
             try:
                 kind, key, payload = self._q.get(timeout=timeout) if timeout > 0 else self._q.get_nowait()
             except queue.Empty:
-                if self._timer is None:
+                if outbox.wake is None:
                     raise RuntimeTimeout(f"node {self.name}: nothing arrived for {STALL_TIMEOUT:.0f} s") from None
-                t = now()
-                if t >= self._timer:
-                    self._timer = None
-                    self._publish(self.node.on_timer(t), t, 1, run, counts)
+                t = clock.now()
+                if outbox.due(t):
+                    node_round(node, t, True, (), lambda step: self._publish(step, t, 1, run, counts))
                     self._flush_telemetry(run)
                 continue
             if kind == "data":
@@ -360,9 +348,10 @@ class NodeHost:
                 if got is None:
                     continue
                 env, msg = got
-                t = now()
-                for port in self._feeds.get(key, ()):
-                    self._publish(self.node.on_message(t, port, msg), t, 1, run, counts)
+                t = clock.now()
+                msgs = [((env["prio"], env["src"], env["seq"]), port, msg) for port in self._feeds.get(key, ())]
+                # a round of one arrival: a timer that fell due meanwhile first (the late policy)
+                node_round(node, t, outbox.due(t), msgs, lambda step: self._publish(step, t, 1, run, counts))
                 self._flush_telemetry(run)
                 continue
             ctl = loads(payload)
@@ -501,42 +490,25 @@ class Coordinator:
 
     def run_virtual(self, run: int) -> int:
         """Drive one virtual-time run to its end; returns the telemetry count."""
-        names = list(self.nodes)
-        wake: dict[str, float | None] = {n: None for n in names}
-        T, r = 0.0, 0
-        active = {n: 0 for n in names}
-        start = True
-        while True:
-            alone = len(active) == 1
-            for n, count in active.items():
-                until = None
-                if alone:  # may run its own timers up to the next event of anyone else
-                    others = [w for m, w in wake.items() if m != n and w is not None]
-                    until = min(others) if others else float("inf")
-                self._grants[n].put(dumps({"op": "grant", "run": run, "t": T, "r": r, "expected": count,
-                                           "start": start, "until": until}))
+        rounds = Rounds(self.nodes)
+        rnd = rounds.start()
+        expected: dict[str, int] = {}
+        while rnd is not None:
+            # a node alone in its round may run its own timers up to the next event of anyone else
+            for n, g in rounds.grants(rnd, expected).items():
+                self._grants[n].put(dumps({"op": "grant", "run": run, "t": g.t, "r": g.r, "expected": g.expected,
+                                           "start": g.start, "until": g.until}))
             self.rounds += 1
-            reports = self._gather(run, "report", active, t=T, r=r)
-            start = False
-            expected: dict[str, int] = {}
+            reports = self._gather(run, "report", rnd.active, t=rnd.t, r=rnd.r)
+            expected = {}
             for n, rep in reports.items():
-                wake[n] = rep["wake"]
-                if alone:
-                    T, r = rep["t_end"], rep["r_end"]
+                rounds.set_wake(n, rep["wake"])
+                if len(rnd.active) == 1:
+                    rounds.jump(rep["t_end"], rep["r_end"])
                 for port, count in rep["sent"].items():
                     for dst in self.fanout.get((n, port), ()):
                         expected[dst] = expected.get(dst, 0) + count
-            due = [n for n, w in wake.items() if w is not None and w <= T]
-            if expected or due:
-                r += 1
-                active = {n: expected.get(n, 0) for n in set(expected) | set(due)}
-                continue
-            pending = [w for w in wake.values() if w is not None]
-            if not pending:
-                break
-            T = min(pending)
-            r = 0
-            active = {n: 0 for n, w in wake.items() if w == T}
+            rnd = rounds.next(expected)
         return self.stop(run)
 
     def run_wall(self, run: int, duration: float, speed: float) -> int:
