@@ -20,10 +20,14 @@ the whole file for per-service secrets.
 **SecOC**: :func:`secoc_from_config` reads the key file the configuration
 names (:func:`jitterloop.protocol.secoc.load_key`).
 
-**Node options**: :func:`configured_factory` wraps
-:func:`jitterloop.services.runtime.distributed.make_factory`: it gives the sensor, controller and
-actuator the SecOC layer, the actuator its watchdog and the controller its
-checkpoint (restored when the checkpoint belongs to the same run).
+**Node options**: :func:`node_options` maps the configuration to the
+:class:`jitterloop.services.loop.options.NodeOptions` the nodes are built with
+(the SecOC layer for the sensor, controller and actuator, the actuator's
+watchdog); :func:`configured_factory` builds a service's node with them
+(:func:`jitterloop.services.runtime.distributed.make_factory`), and
+:func:`configured_checkpoint` gives its host the controller's or the plant's
+checkpoint (restored when it belongs to the same run; the host, not the node,
+writes it).
 """
 
 from __future__ import annotations
@@ -37,12 +41,13 @@ from pathlib import Path
 from jitterloop.protocol.keys import LoopKeys
 from jitterloop.protocol.secoc import SecOC, load_key
 
-from jitterloop.services.runtime.checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint, plant_state_from_json,
-                         plant_state_to_json, run_id)
-from jitterloop.services.runtime.distributed import make_factory
+from jitterloop.services.loop.options import NodeOptions
+from jitterloop.services.runtime.checkpoint import NodeCheckpoint
+from jitterloop.services.runtime.distributed import make_factory, node_kinds
 
 __all__ = ["SecurityConfig", "acl_config", "router_cfg", "client_cfg", "read_credentials", "write_credentials",
-           "write_key_file", "secoc_from_config", "configure_node", "configured_factory", "PROTECTED_KEYS"]
+           "write_key_file", "secoc_from_config", "node_options", "configured_factory", "configured_checkpoint",
+           "PROTECTED_KEYS"]
 
 #: ``(node, port)`` of each protected key and the only user that may put on it.
 PROTECTED_KEYS = {("sensor", "tx"): "sensor", ("controller", "tx"): "controller"}
@@ -153,39 +158,26 @@ def secoc_from_config(security: SecurityConfig, codec=None) -> SecOC | None:
     return SecOC(load_key(security.key_file), codec)
 
 
-def configure_node(node, setup: dict, security: SecurityConfig, secoc: SecOC | None = None):
-    """Give a freshly built node the protections ``security`` turns on; returns it."""
-    kind = getattr(node, "kind", None)
-    if secoc is not None and kind in ("sensor", "controller", "actuator"):
-        node.secoc = secoc
-    if kind == "actuator" and security.watchdog is not None:
-        node.configure_watchdog(security.watchdog, security.fail_safe)
-    if kind == "controller" and security.checkpoint_dir:
-        path = checkpoint_path(security.checkpoint_dir, node.name)
-        rid = run_id(setup)
-        restored = load_checkpoint(path, rid)
-        if restored is not None:
-            node.state = restored
-            node.restored = True
-        node.checkpoint = CheckpointWriter(path, rid)
-    if kind == "plant" and security.checkpoint_dir:
-        path = checkpoint_path(security.checkpoint_dir, node.name)
-        rid = run_id(setup)
-        restored = load_checkpoint(path, rid, plant_state_from_json, PLANT_FORMAT)
-        if restored is not None and restored.x.shape == node.sim.state.x.shape:
-            node.sim.state = restored
-            node.restored = True
-        node.checkpoint = CheckpointWriter(path, rid, encode=plant_state_to_json, fmt=PLANT_FORMAT)
-    return node
+def node_options(security: SecurityConfig, secoc: SecOC | None = None) -> NodeOptions:
+    """The options the loop's nodes are built with under ``security`` (``secoc``:
+    the layer already read from the key file; default: read it now)."""
+    if secoc is None:
+        secoc = secoc_from_config(security)
+    if security.watchdog is None:
+        return NodeOptions(secoc=secoc)
+    return NodeOptions(secoc=secoc, watchdog=security.watchdog, fail_safe=security.fail_safe)
 
 
-def configured_factory(name: str, security: SecurityConfig, factory=None):
-    """``factory(setup) -> node`` for node ``name`` with ``security``'s protections."""
-    if factory is None:
-        factory = make_factory(name)
-    secoc = secoc_from_config(security)
+def configured_factory(name: str, security: SecurityConfig):
+    """``factory(setup) -> node`` for node ``name``, built with ``security``'s protections."""
+    return make_factory(name, node_options(security))
 
-    def build(setup: dict):
-        return configure_node(factory(setup), setup, security, secoc)
 
-    return build
+def configured_checkpoint(name: str, security: SecurityConfig):
+    """``checkpoint(setup) -> NodeCheckpoint or None`` for the host of node ``name``
+    (``None`` itself when checkpoints are off): the controller and the plant keep one."""
+    if not security.checkpoint_dir:
+        return None
+    kind = node_kinds()[name]
+    folder = security.checkpoint_dir
+    return lambda setup: NodeCheckpoint.for_node(folder, name, kind, setup)

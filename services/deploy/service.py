@@ -18,7 +18,7 @@ from pathlib import Path
 
 import zenoh
 
-from jitterloop.services.deploy.access_control import configured_factory
+from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory
 from jitterloop.services.nodes.controller import ControllerConfig
 from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
 from jitterloop.services.loop.scenario import LINKS, Scenario
@@ -205,7 +205,8 @@ def run_service(name: str, config: ServiceConfig) -> int:
     keys = LoopKeys(config.prefix)
     with zenoh.open(zenoh_config(config.session_options(name))) as session:
         if name in NODE_NAMES:
-            host = NodeHost(name, session, keys, LINKS, configured_factory(name, config.security), node_ports()[name])
+            host = NodeHost(name, session, keys, LINKS, configured_factory(name, config.security), node_ports()[name],
+                            checkpoint=configured_checkpoint(name, config.security))
             try:
                 host.wait_ready(timeout=120)
                 host.serve()

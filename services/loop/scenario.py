@@ -27,10 +27,12 @@ from jitterloop.services.nodes.bus import BusConfig, CanBusNode
 from jitterloop.services.nodes.plant_host import PlantNode
 from jitterloop.services.nodes.pole_placement import design_spec
 from jitterloop.services.nodes.sensor import SensorNode
+from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.wiring import Wiring
 from jitterloop.plant.paper import N_SAMPLES as PAPER_N_SAMPLES
 
-__all__ = ["Scenario", "N_SAMPLES", "LINKS", "BITRATE", "bus_config", "build_nodes", "build_loop", "paper_scenarios"]
+__all__ = ["Scenario", "N_SAMPLES", "LINKS", "NODE_NAMES", "BITRATE", "bus_config", "build_node", "build_nodes",
+           "build_loop", "paper_scenarios"]
 
 #: The paper's run length (:data:`jitterloop.plant.paper.N_SAMPLES`).
 N_SAMPLES = PAPER_N_SAMPLES
@@ -157,22 +159,37 @@ def shared_codec() -> Codec:
     return _CODEC[0]
 
 
-def build_nodes(scenario: Scenario) -> list:
-    """The five nodes of one scenario, fresh."""
-    p = scenario.preset
-    codec = shared_codec()
-    return [
-        SensorNode(scenario.period, scenario.n_samples, scenario.loop, codec=codec),
-        CanBusNode(bus_config(scenario), codec=codec),
-        ControllerNode(scenario.controller_config(), scenario.loop, codec=codec),
-        ActuatorNode(scenario.loop, codec=codec),
-        PlantNode(p.plant, scenario.noise_std, seed=None if scenario.noise_std == 0 else scenario.seed + 1),
-    ]
+_BUILD = {
+    "sensor": lambda sc, o, codec: SensorNode(sc.period, sc.n_samples, sc.loop, codec=codec, secoc=o.secoc),
+    "bus": lambda sc, o, codec: CanBusNode(bus_config(sc), codec=codec),
+    "controller": lambda sc, o, codec: ControllerNode(sc.controller_config(), sc.loop, codec=codec, secoc=o.secoc),
+    "actuator": lambda sc, o, codec: ActuatorNode(sc.loop, codec=codec, secoc=o.secoc, watchdog=o.watchdog,
+                                                  fail_safe=o.fail_safe),
+    "plant": lambda sc, o, codec: PlantNode(sc.preset.plant, sc.noise_std,
+                                            seed=None if sc.noise_std == 0 else sc.seed + 1),
+}
+
+#: The nodes of one loop, in the order of the wiring.
+NODE_NAMES = tuple(_BUILD)
 
 
-def build_loop(scenario: Scenario) -> Wiring:
+def build_node(scenario: Scenario, name: str, options: NodeOptions | None = None):
+    """Node ``name`` of one scenario, fresh, with ``options``' protections (only that node is built)."""
+    try:
+        build = _BUILD[name]
+    except KeyError:
+        raise KeyError(f"no node {name!r} in the loop; nodes: {', '.join(NODE_NAMES)}") from None
+    return build(scenario, options or NodeOptions(), shared_codec())
+
+
+def build_nodes(scenario: Scenario, options: NodeOptions | None = None) -> list:
+    """The five nodes of one scenario, fresh, with ``options``' protections."""
+    return [build_node(scenario, name, options) for name in NODE_NAMES]
+
+
+def build_loop(scenario: Scenario, options: NodeOptions | None = None) -> Wiring:
     """Wire the five nodes of one scenario."""
-    return Wiring(build_nodes(scenario), LINKS)
+    return Wiring(build_nodes(scenario, options), LINKS)
 
 
 def paper_scenarios(seeds) -> list[Scenario]:

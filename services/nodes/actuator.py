@@ -99,11 +99,11 @@ class ActuatorNode:
         self.watchdog = None
         self.fail_safe: str | float = FAIL_SAFE_HOLD
         self.u_limits = (float(u_limits[0]), float(u_limits[1]))
-        self.configure_watchdog(watchdog, fail_safe)
+        self._set_watchdog(watchdog, fail_safe)
         self.state = ActuatorState()
 
-    def configure_watchdog(self, watchdog: float | None, fail_safe: str | float = FAIL_SAFE_HOLD) -> None:
-        """Turn the watchdog on (deadline in seconds) or off (``None``)."""
+    def _set_watchdog(self, watchdog: float | None, fail_safe: str | float) -> None:
+        """Check and take the watchdog's deadline (``None``: off) and fail-safe (constructor only)."""
         if watchdog is not None and not (isinstance(watchdog, (int, float)) and math.isfinite(watchdog) and watchdog > 0):
             raise ValueError(f"actuator watchdog: expected a deadline > 0 s, got {watchdog!r}")
         if fail_safe != FAIL_SAFE_HOLD:

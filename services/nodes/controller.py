@@ -21,9 +21,10 @@ next ``n`` samples, whose regressors would contain the filled values
 (``rls_held``). An update that would make the estimate non-finite is refused
 (``rls_rejected``): the estimate and the controller stay the last good ones.
 
-``checkpoint`` (optional, set by the service factory) gets the state after
-every sample (:mod:`jitterloop.services.runtime.checkpoint`); a restarted controller resumes from
-it.
+The node touches no disk: the runtime persists ``state`` after each step
+(:class:`jitterloop.services.runtime.checkpoint.NodeCheckpoint`) and hands a
+restarted controller its saved state through :meth:`ControllerNode.restore`
+before ``on_start``, which then says so (telemetry ``restart``).
 """
 
 from __future__ import annotations
@@ -167,7 +168,6 @@ class ControllerNode:
         self.loop = loop
         self.codec = codec or Codec()
         self.secoc = secoc
-        self.checkpoint = None
         self.restored = False  # True when the state came from a checkpoint
         self.config = config
         st = config.structure
@@ -188,6 +188,11 @@ class ControllerNode:
             return design(A, B, self.config.spec), True
         except SingularDesign:
             return None, False
+
+    def restore(self, state: ControllerState) -> None:
+        """Resume from a saved state (a restarted controller; the runtime calls it before ``on_start``)."""
+        self.state = state
+        self.restored = True
 
     def on_start(self, now: float) -> Step:
         if self.restored:  # say so: a restarted controller resumed from its checkpoint
@@ -213,10 +218,7 @@ class ControllerNode:
                 self.secoc.check(frame.frame, fv)
         except BadFrameError as exc:
             return self._drop(now, exc)
-        step = self._control(now, frame, sample.y, fv)
-        if self.checkpoint is not None:
-            self.checkpoint.save(self.state)
-        return step
+        return self._control(now, frame, sample.y, fv)
 
     def _fill_gap(self, s: ControllerState, k: int) -> ControllerState:
         """Histories across lost samples: the actuator held u; y is predicted.

@@ -1,8 +1,9 @@
 """Plant node: hosts the physical process (the event-driven simulator).
 
-With a checkpoint (set by the service factory) the host saves the plant's
-state ``(t, x, u)`` after every event; a host restarted after a crash
-restores it, and its first event propagates it to the present with the input
+The node exposes the plant's state ``(t, x, u)`` as ``state``; with
+checkpoints on, the runtime saves it after every event and hands a host
+restarted after a crash the saved state through :meth:`PlantNode.restore`;
+its first event propagates it to the present with the input
 held (exactly: the physics does not stop while its simulator is down;
 commands sent meanwhile reached no one, and the measurement noise stream
 starts again from its seed).
@@ -35,12 +36,24 @@ class PlantNode:
     def __init__(self, plant: LtiPlant, noise_std: float = 0.0, seed: int | None = None, name: str = "plant"):
         self.name = name
         self.sim = PlantSimulator(plant, noise_std=noise_std, seed=seed)
-        self.checkpoint = None  # set by the service factory: gets the state after every event
         self.restored = False  # True when the state came from a checkpoint
 
     @property
     def state(self):
+        """The simulated plant's state ``(t, x, u)``."""
         return self.sim.state
+
+    def restore(self, state) -> bool:
+        """Resume the physics from a saved state (the runtime calls it before ``on_start``).
+
+        A state of another plant (a state vector of another size) is ignored:
+        returns ``False`` and the plant starts from rest.
+        """
+        if state.x.shape != self.sim.state.x.shape:
+            return False
+        self.sim.state = state
+        self.restored = True
+        return True
 
     def on_start(self, now: float) -> Step:
         if self.restored and self.sim.state.t > now:  # not this run's past: never run time backwards
@@ -58,12 +71,8 @@ class PlantNode:
 
     def on_message(self, now: float, port: str, msg) -> Step:
         if isinstance(msg, Read):
-            step = Step(sends=(Send("y", Output(msg.k, self.sim.measure(now))),))
-        elif isinstance(msg, Applied):
+            return Step(sends=(Send("y", Output(msg.k, self.sim.measure(now))),))
+        if isinstance(msg, Applied):
             self.sim.apply(now, msg.u)
-            step = Step()
-        else:
-            raise TypeError(f"plant: unexpected message {type(msg).__name__} on port {port!r}")
-        if self.checkpoint is not None:
-            self.checkpoint.save(self.sim.state)
-        return step
+            return Step()
+        raise TypeError(f"plant: unexpected message {type(msg).__name__} on port {port!r}")

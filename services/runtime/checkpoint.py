@@ -1,7 +1,11 @@
 """Checkpoints: the controller's estimator (and the simulated plant's state) on disk, written as the loop runs.
 
-After every sample the controller hands its :class:`~jitterloop.services.nodes.controller.ControllerState`
-to a :class:`CheckpointWriter`, which writes it as JSON to a temporary file in
+Nodes never touch the disk: the runtime does. A :class:`NodeCheckpoint`
+restores a freshly built node (``node.restore(state)``, before ``on_start``)
+and, after each of its steps in which ``node.state`` changed, hands the
+state (a :class:`~jitterloop.services.nodes.controller.ControllerState`, or
+the plant's :class:`~jitterloop.plant.simulator.PlantState`) to a
+:class:`CheckpointWriter`, which writes it as JSON to a temporary file in
 the same folder and moves it into place with :func:`os.replace` (atomic on
 POSIX and Windows): a reader, or a controller restarted after ``kill -9``,
 finds either the previous checkpoint or the new one, never a torn file.
@@ -38,7 +42,8 @@ from jitterloop.services.nodes.controller import ControllerState
 from jitterloop.services.nodes.pole_placement import Controller
 
 __all__ = ["CheckpointWriter", "write_atomic", "load_checkpoint", "state_to_json", "state_from_json", "run_id",
-           "checkpoint_path", "FORMAT", "PLANT_FORMAT", "plant_state_to_json", "plant_state_from_json"]
+           "checkpoint_path", "FORMAT", "PLANT_FORMAT", "plant_state_to_json", "plant_state_from_json",
+           "CHECKPOINTED", "NodeCheckpoint"]
 
 #: Layout tag written into every controller checkpoint.
 FORMAT = "jitterloop-controller-checkpoint-1"
@@ -179,3 +184,59 @@ def load_checkpoint(path, run: str, decode=state_from_json, fmt: str = FORMAT):
     except (OSError, ValueError, KeyError, TypeError) as exc:
         warnings.warn(f"{path}: ignoring the checkpoint ({exc}); starting fresh", RuntimeWarning, stacklevel=2)
         return None
+
+
+#: Node kind -> (encoder, decoder, layout tag) of the kinds whose state is checkpointed.
+CHECKPOINTED = {
+    "controller": (state_to_json, state_from_json, FORMAT),
+    "plant": (plant_state_to_json, plant_state_from_json, PLANT_FORMAT),
+}
+
+
+class NodeCheckpoint:
+    """The runtime's checkpoint of one node: restore it when built, save its state after each step.
+
+    Parameters
+    ----------
+    path : str or Path
+    run : str
+        The run's :func:`run_id` (only a checkpoint of this run is restored).
+    kind : str
+        The node's kind, a key of :data:`CHECKPOINTED`.
+    durable : bool
+        fsync every checkpoint.
+    """
+
+    def __init__(self, path, run: str, kind: str, durable: bool = False):
+        try:
+            encode, self._decode, self._fmt = CHECKPOINTED[kind]
+        except KeyError:
+            raise ValueError(f"no checkpoint for a node of kind {kind!r}; kinds: {', '.join(CHECKPOINTED)}") from None
+        self.path, self.run = Path(path), run
+        self.writer = CheckpointWriter(path, run, durable, encode=encode, fmt=self._fmt)
+        self._last = None
+
+    @classmethod
+    def for_node(cls, folder, name: str, kind: str, setup: dict, durable: bool = False) -> "NodeCheckpoint | None":
+        """The checkpoint of node ``name`` under ``folder`` for the run ``setup`` describes
+        (``None`` for a kind that keeps no checkpoint)."""
+        if kind not in CHECKPOINTED:
+            return None
+        return cls(checkpoint_path(folder, name), run_id(setup), kind, durable)
+
+    def restore(self, node) -> bool:
+        """Hand ``node`` the state saved for this run, if any (``node.restore(state)``);
+        ``True`` if the node took it."""
+        state = load_checkpoint(self.path, self.run, self._decode, self._fmt)
+        if state is None or node.restore(state) is False:
+            return False
+        self._last = node.state
+        return True
+
+    def after_step(self, node) -> None:
+        """Save ``node.state`` if it changed since the last save (states are
+        immutable values, so a changed state is a new object)."""
+        state = node.state
+        if state is not self._last:
+            self.writer.save(state)
+            self._last = state

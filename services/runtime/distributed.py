@@ -21,16 +21,13 @@ from dataclasses import asdict, dataclass, field
 
 import zenoh
 
-from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
+from jitterloop.services.loop.options import NodeOptions
+from jitterloop.services.loop.scenario import LINKS, NODE_NAMES, Scenario, build_nodes, build_node
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, TelemetryCollector
 from jitterloop.protocol.keys import LoopKeys
 
 __all__ = ["NODE_NAMES", "node_ports", "node_kinds", "make_factory", "scenario_setup", "run_in_threads", "Campaign"]
-
-#: The hosted nodes of one loop, in the order of the wiring.
-NODE_NAMES = ("sensor", "bus", "controller", "actuator", "plant")
-
 
 def _template_nodes():
     return {n.name: n for n in build_nodes(Scenario("first", "ref", 1))}
@@ -51,15 +48,12 @@ def scenario_setup(scenario: Scenario, clock: str = "virtual", speed: float = 1.
     return {"scenario": asdict(scenario), "clock": clock, "speed": speed}
 
 
-def make_factory(name: str):
-    """``factory(setup) -> node`` building node ``name`` of the setup's scenario."""
+def make_factory(name: str, options: NodeOptions | None = None):
+    """``factory(setup) -> node`` building node ``name`` of the setup's scenario
+    (that node only), with ``options``' protections."""
 
     def factory(setup: dict):
-        scenario = Scenario(**setup["scenario"])
-        for node in build_nodes(scenario):
-            if node.name == name:
-                return node
-        raise KeyError(f"no node {name!r} in the loop")
+        return build_node(Scenario(**setup["scenario"]), name, options)
 
     return factory
 

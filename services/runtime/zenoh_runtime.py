@@ -102,13 +102,18 @@ class NodeHost:
         from the coordinator's setup message.
     ports : tuple of (inputs, outputs)
         The node's port names (known before any node is built).
+    checkpoint : callable, optional
+        ``checkpoint(setup) -> NodeCheckpoint or None``: the host restores
+        each run's fresh node from it and saves ``node.state`` after every
+        step (:class:`jitterloop.services.runtime.checkpoint.NodeCheckpoint`).
     """
 
-    def __init__(self, name: str, session, keys: LoopKeys, links, factory, ports):
+    def __init__(self, name: str, session, keys: LoopKeys, links, factory, ports, checkpoint=None):
         self.name = name
         self.session = session
         self.keys = keys
         self.factory = factory
+        self.checkpoint = checkpoint
         links = [Link.parse(l) if isinstance(l, str) else l for l in links]
         inputs, outputs = ports
         self._feeds: dict[str, list[str]] = {}  # key -> my input ports
@@ -190,6 +195,9 @@ class NodeHost:
         run = setup["run"]
         self._served.add(run)
         self.node = self.factory(setup)
+        self._ckpt = None if self.checkpoint is None else self.checkpoint(setup)
+        if self._ckpt is not None:
+            self._ckpt.restore(self.node)
         self._wall = setup.get("clock", "virtual") == "wall"
         self._outbox = Outbox(self.name, self.node.kind, late_ok=self._wall)
         self._tel_seq = 0
@@ -232,6 +240,8 @@ class NodeHost:
                 pub.put(dumps({"run": run, "t": T, "r": r_next, "src": src, "prio": prio, "seq": seq,
                                "msg": encode_message(msg)}))
         self._outbox.ask(step.wake, T)  # on a wall clock a past wake-up fires at once (the late policy)
+        if self._ckpt is not None:
+            self._ckpt.after_step(self.node)
 
     def _decode_data(self, key: str, payload: bytes, run: int):
         try:

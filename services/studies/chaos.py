@@ -11,7 +11,10 @@ Two kinds of chaos:
   :class:`ChaosNode` wraps the controller and the actuator, counts what
   attacker frames they accepted, and can *crash* the controller (every
   message lost for some samples) and restart it from its checkpoint file
-  (:mod:`jitterloop.services.runtime.checkpoint`), as ``kill -9`` and a restart would;
+  (:mod:`jitterloop.services.runtime.checkpoint`: the runtime writes it, the
+  restarted node is handed the saved state), as ``kill -9`` and a restart would;
+  the nodes are the loop's own (:func:`jitterloop.services.loop.scenario.build_nodes`
+  with SecOC in their :class:`~jitterloop.services.loop.options.NodeOptions`);
 * **processes** (:func:`run_kill9`, wall clock): the loop's services as OS
   processes; one is killed with SIGKILL mid-run and started again; it
   rejoins the running loop (:meth:`jitterloop.services.runtime.zenoh_runtime.Coordinator.run_wall`).
@@ -47,9 +50,10 @@ from jitterloop.protocol.frame import CanFrame
 from jitterloop.protocol.secoc import SecOC
 
 from jitterloop.services.deploy.access_control import write_key_file
-from jitterloop.services.runtime.checkpoint import CheckpointWriter, checkpoint_path, load_checkpoint
+from jitterloop.services.runtime.checkpoint import NodeCheckpoint, checkpoint_path
 from jitterloop.services.runtime.distributed import node_kinds
-from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
+from jitterloop.services.loop.options import NodeOptions
+from jitterloop.services.loop.scenario import LINKS, Scenario, build_loop, build_node, build_nodes
 from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.nodes.messages import BusFrame
 from jitterloop.services.nodes.node import Step
@@ -340,15 +344,6 @@ class ChaosReport:
         return "\n".join(lines)
 
 
-def _nodes(scenario: Scenario, secoc: SecOC | None):
-    nodes = build_nodes(scenario)
-    if secoc is not None:
-        for n in nodes:
-            if n.kind in ("sensor", "controller", "actuator"):
-                n.secoc = secoc
-    return nodes
-
-
 def _ys(telemetry) -> dict[int, float]:
     return {r["k"]: r["y"] for n, r in telemetry if r.get("ch") == "sample"}
 
@@ -359,32 +354,28 @@ def run_chaos(name: str, scenario: Scenario | None = None, workdir=None, key: by
     scenario = scenario or Scenario("first", "ref", 2, 0)
     if plan.n_samples:
         scenario = replace(scenario, n_samples=plan.n_samples)
-    secoc = SecOC(key or os.urandom(16)) if plan.secoc else None
-    ref = InProcessRuntime(Wiring(_nodes(scenario, secoc), LINKS)).run()
-    nodes = {n.name: n for n in _nodes(scenario, secoc)}
+    options = NodeOptions(secoc=SecOC(key or os.urandom(16)) if plan.secoc else None)
+    ref = InProcessRuntime(build_loop(scenario, options)).run()
+    nodes = {n.name: n for n in build_nodes(scenario, options)}
     codec = nodes["sensor"].codec
     bus = ChaosBus(nodes["bus"], plan, scenario.loop, codec)
     tmp = tempfile.TemporaryDirectory(prefix="jitterloop-chaos-") if workdir is None else None
     folder = Path(tmp.name if tmp else workdir)
-    ckpt = checkpoint_path(folder, "controller")
-    run = f"chaos-{name}"
-    if plan.checkpoint:
-        nodes["controller"].checkpoint = CheckpointWriter(ckpt, run)
+    # the runtime writes the controller's checkpoint after its steps; the restart hands it back
+    ckpt = NodeCheckpoint(checkpoint_path(folder, "controller"), f"chaos-{name}", "controller") \
+        if plan.checkpoint else None
 
     def restart():
-        fresh = {n.name: n for n in _nodes(scenario, secoc)}["controller"]
-        if plan.checkpoint:
-            state = load_checkpoint(ckpt, run)
-            if state is not None:
-                fresh.state, fresh.restored = state, True
-            fresh.checkpoint = CheckpointWriter(ckpt, run)
+        fresh = build_node(scenario, "controller", options)
+        if ckpt is not None:
+            ckpt.restore(fresh)
         return fresh
 
     ctl = ChaosNode(nodes["controller"], restart, plan.kill_at, plan.down)
     act = ChaosNode(nodes["actuator"])
     wired = [nodes["sensor"], bus, ctl, act, nodes["plant"]]
     try:
-        rt = InProcessRuntime(Wiring(wired, LINKS)).run()
+        rt = InProcessRuntime(Wiring(wired, LINKS), checkpoints={"controller": ckpt} if ckpt else None).run()
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -443,7 +434,7 @@ class Kill9Result:
 
 def kill9_report(scenario: Scenario, res: Kill9Result) -> dict:
     """Numbers of a :func:`run_kill9` run against the in-process fault-free run."""
-    ref = InProcessRuntime(Wiring(build_nodes(scenario), LINKS)).run()
+    ref = InProcessRuntime(build_loop(scenario)).run()
     y_ref, y = _ys(ref.telemetry), _ys(res.telemetry)
     applied = {r["k"] for n, r in res.telemetry if r.get("ch") == "applied"}
     restart = [r for n, r in res.telemetry if r.get("ch") == "restart" and n == res.service]

@@ -62,20 +62,31 @@ def test_run_id_separates_runs():
     assert run_id(a) != run_id({**a, "run": 1})
 
 
+def _host(name, sec, setup):
+    """A service's node and its checkpoint, as its host builds and restores them."""
+    from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory
+
+    node = configured_factory(name, sec)(setup)
+    ckpt = configured_checkpoint(name, sec)(setup)
+    ckpt.restore(node)
+    return node, ckpt
+
+
 def test_configured_controller_restores_its_checkpoint(tmp_path):
-    from jitterloop.services.deploy.access_control import SecurityConfig, configured_factory
+    from jitterloop.services.deploy.access_control import SecurityConfig
     from jitterloop.services.runtime.distributed import scenario_setup
 
     setup = {"run": 0, **scenario_setup(Scenario("first", "ref", 2), "wall")}
     sec = SecurityConfig(checkpoint_dir=str(tmp_path))
-    first = configured_factory("controller", sec)(setup)
+    first, ckpt = _host("controller", sec, setup)
     assert not first.restored
     for k in range(6):
         first.on_message(float(k), "rx", BusFrame(CODEC.encode_sample("l1", 0.1 * k, k), "sensor", k, 0.0, 0.0))
-    again = configured_factory("controller", sec)(setup)  # the restarted service
+        ckpt.after_step(first)  # the host saves the state after each step
+    again, _ = _host("controller", sec, setup)  # the restarted service
     assert again.restored and state_digest(again.state) == state_digest(first.state)
     assert again.on_start(7.0).telemetry[0]["ch"] == "restart"
-    other = configured_factory("controller", sec)({**setup, "run": 1})
+    other, _ = _host("controller", sec, {**setup, "run": 1})
     assert not other.restored
 
 
@@ -131,20 +142,19 @@ def test_restarted_plant_host_continues_the_physics(tmp_path):
     by the matrix exponential of the augmented system (scipy), not by the simulator."""
     from scipy.linalg import expm
 
-    from jitterloop.services.deploy.access_control import SecurityConfig, configure_node
     from jitterloop.services.nodes.messages import Applied, Read
     from jitterloop.services.nodes.plant_host import PlantNode
 
     sc = Scenario("second", "ref", 2, 0)
     plant = sc.preset.plant
     setup = {"run": 0, "scenario": "second-ref"}
-    sec = SecurityConfig(checkpoint_dir=str(tmp_path))
-    first = configure_node(PlantNode(plant), setup, sec)
+    first, ckpt = _plant_host(PlantNode(plant), setup, tmp_path)
     assert not first.restored
-    first.on_message(0.10, "u", Applied(0, 0.8))
-    first.on_message(0.33, "read", Read(1))
-    first.on_message(0.40, "u", Applied(1, -0.3))  # the last event before the crash
-    again = configure_node(PlantNode(plant), setup, sec)
+    # the last one is the last event before the crash
+    for t, port, msg in ((0.10, "u", Applied(0, 0.8)), (0.33, "read", Read(1)), (0.40, "u", Applied(1, -0.3))):
+        first.on_message(t, port, msg)
+        ckpt.after_step(first)  # the host saves the state after each step
+    again, _ = _plant_host(PlantNode(plant), setup, tmp_path)
     assert again.restored and again.on_start(2.0).telemetry[0]["ch"] == "restart"
     y = again.on_message(2.0, "read", Read(6)).sends[0].msg.y
     n = plant.order
@@ -154,22 +164,31 @@ def test_restarted_plant_host_continues_the_physics(tmp_path):
     for t0, t1, u in [(0.10, 0.40, 0.8), (0.40, 2.0, -0.3)]:
         x = (expm(M * (t1 - t0)) @ np.concatenate([x, [u]]))[:n]
     assert y == pytest.approx(float(plant.C[0] @ x), rel=1e-9, abs=1e-12)
-    fresh = configure_node(PlantNode(plant), {"run": 1, "scenario": "second-ref"}, sec)
+    fresh, _ = _plant_host(PlantNode(plant), {"run": 1, "scenario": "second-ref"}, tmp_path)
     assert not fresh.restored  # another run's checkpoint is not restored
+
+
+def _plant_host(node, setup, folder):
+    """A plant node restored from its checkpoint under ``folder``, as its host does."""
+    from jitterloop.services.runtime.checkpoint import NodeCheckpoint
+
+    ckpt = NodeCheckpoint.for_node(folder, node.name, node.kind, setup)
+    ckpt.restore(node)
+    return node, ckpt
 
 
 def test_a_plant_checkpoint_from_the_future_is_not_restored(tmp_path):
     """A checkpoint whose time lies after the start (another campaign's, same setup) must
     not run the simulator backwards: a warning, and the plant starts from rest."""
-    from jitterloop.services.deploy.access_control import SecurityConfig, configure_node
     from jitterloop.services.nodes.messages import Applied, Read
     from jitterloop.services.nodes.plant_host import PlantNode
 
     plant = Scenario("second", "ref", 2, 0).preset.plant
-    setup, sec = {"run": 0, "scenario": "second-ref"}, SecurityConfig(checkpoint_dir=str(tmp_path))
-    old = configure_node(PlantNode(plant), setup, sec)
+    setup = {"run": 0, "scenario": "second-ref"}
+    old, ckpt = _plant_host(PlantNode(plant), setup, tmp_path)
     old.on_message(2.7, "u", Applied(8, 0.5))
-    new = configure_node(PlantNode(plant), setup, sec)
+    ckpt.after_step(old)
+    new, _ = _plant_host(PlantNode(plant), setup, tmp_path)
     assert new.restored
     with pytest.warns(RuntimeWarning, match="after the start"):
         start = new.on_start(0.0)

@@ -9,6 +9,7 @@ from jitterloop.protocol.frame import CanFrame
 from jitterloop.protocol.secoc import SecOC
 from jitterloop.services.nodes.actuator import ActuatorNode
 from jitterloop.services.nodes.controller import ControllerNode
+from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.scenario import LINKS, Scenario, build_nodes
 from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.nodes.messages import BusFrame, Output
@@ -104,11 +105,7 @@ def test_restarted_sensor_resumes_at_the_next_instant():
 
 def _run(secoc):
     sc = Scenario("second", "rd75", 2, 0, n_samples=40)
-    nodes = build_nodes(sc)
-    for n in nodes:
-        if n.kind in ("sensor", "controller", "actuator"):
-            n.secoc = secoc
-    return InProcessRuntime(Wiring(nodes, LINKS)).run()
+    return InProcessRuntime(Wiring(build_nodes(sc, NodeOptions(secoc=secoc)), LINKS)).run()
 
 
 def test_secoc_on_leaves_y_and_u_unchanged_in_process():
@@ -125,8 +122,7 @@ def test_zenoh_virtual_clock_equals_inproc_with_secoc_on(monkeypatch, tmp_path):
 
     key = write_key_file(tmp_path / "k")
     sec = SecurityConfig(secoc=True, key_file=str(key))
-    plain = dist.make_factory
-    monkeypatch.setattr(dist, "make_factory", lambda name: configured_factory(name, sec, plain(name)))
+    monkeypatch.setattr(dist, "make_factory", lambda name: configured_factory(name, sec))
     sc = Scenario("second", "rd75", 2, 0, n_samples=40)
     campaign = dist.run_in_threads([sc], prefix="test/secoc")
     from jitterloop.protocol.secoc import load_key
