@@ -53,7 +53,6 @@ class InProcessRuntime:
         else:
             self._sink = on_telemetry
         self._rounds = Rounds({n: node.kind for n, node in wiring.nodes.items()})
-        self._order = self._rounds.order
         self._outbox = {n: Outbox(n, node.kind) for n, node in wiring.nodes.items()}
         self._checkpoints = dict(checkpoints or {})
         self.rounds = 0
