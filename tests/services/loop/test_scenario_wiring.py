@@ -34,3 +34,20 @@ def test_wiring_rejects_duplicates_unknown_nodes_and_unfed_inputs():
         Wiring(nodes, LINKS + ("sensor.tx -> plant.nope",))
     with pytest.raises(WiringError, match="expected 'node.port -> node.port'"):
         Link.parse("sensor.tx bus.tx_sensor")
+
+
+def test_build_node_builds_one_node_with_its_options_through_the_constructor(monkeypatch):
+    import jitterloop.services.loop.scenario as scenario_mod
+    from jitterloop.protocol.secoc import SecOC
+    from jitterloop.services.loop.options import NodeOptions
+
+    sc = Scenario("first", "rd75", 2, 3)
+    monkeypatch.setattr(scenario_mod, "bus_config", lambda s: pytest.fail("the bus was built for another node"))
+    secoc = SecOC(bytes(16))
+    ctl = scenario_mod.build_node(sc, "controller", NodeOptions(secoc=secoc))
+    act = scenario_mod.build_node(sc, "actuator", NodeOptions(secoc=secoc, watchdog=0.5, fail_safe=0.0))
+    assert ctl.name == "controller" and ctl.secoc is secoc
+    assert act.secoc is secoc and act.watchdog == 0.5 and act.fail_safe == 0.0
+    assert scenario_mod.build_node(sc, "sensor").secoc is None  # off by default
+    with pytest.raises(KeyError, match="nodes: sensor, bus, controller, actuator, plant"):
+        scenario_mod.build_node(sc, "nobody")
