@@ -2,6 +2,9 @@
 
 import pytest
 
+import jitterloop.services.loop.scenario as scenario_mod
+from jitterloop.protocol.secoc import SecOC
+from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.scenario import LINKS, N_SAMPLES, Scenario, build_loop, build_nodes, paper_scenarios
 from jitterloop.services.loop.wiring import Link, Wiring, WiringError
 
@@ -37,10 +40,6 @@ def test_wiring_rejects_duplicates_unknown_nodes_and_unfed_inputs():
 
 
 def test_build_node_builds_one_node_with_its_options_through_the_constructor(monkeypatch):
-    import jitterloop.services.loop.scenario as scenario_mod
-    from jitterloop.protocol.secoc import SecOC
-    from jitterloop.services.loop.options import NodeOptions
-
     sc = Scenario("first", "rd75", 2, 3)
     monkeypatch.setattr(scenario_mod, "bus_config", lambda s: pytest.fail("the bus was built for another node"))
     secoc = SecOC(bytes(16))
