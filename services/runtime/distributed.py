@@ -23,6 +23,7 @@ import zenoh
 
 from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.scenario import LINKS, NODE_NAMES, Scenario, build_nodes, build_node
+from jitterloop.services.runtime.checkpoint import NodeCheckpoint
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, TelemetryCollector
 from jitterloop.protocol.keys import LoopKeys
@@ -68,7 +69,7 @@ class Campaign:
 
 
 def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual", speed: float = 1.0,
-                   port: int | None = None, on_record=None) -> Campaign:
+                   port: int | None = None, on_record=None, checkpoint_dir=None) -> Campaign:
     """Run ``scenarios`` on Zenoh, every service in its own session in this process.
 
     Parameters
@@ -86,6 +87,9 @@ def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual"
     on_record : callable, optional
         ``on_record(run, node, record)`` for every telemetry record as the
         collector receives it (e.g. a recording writer).
+    checkpoint_dir : str or Path, optional
+        The hosts of the controller and the plant checkpoint their node's
+        state there after every step (off: ``None``).
     """
     port = port or free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -99,15 +103,22 @@ def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual"
             on_record(run, node, rec)
 
     ports = node_ports()
+    kinds = node_kinds()
+
+    def checkpoint(name):
+        if checkpoint_dir is None:
+            return None
+        return lambda setup: NodeCheckpoint.for_node(checkpoint_dir, name, kinds[name], setup)
+
     with zenoh.open(zenoh_config(SessionOptions(listen=(endpoint,)))) as hub:
         sessions = [zenoh.open(zenoh_config(SessionOptions(connect=(endpoint,)))) for _ in NODE_NAMES]
         hosts = []
         errors: list[BaseException] = []
         try:
             collector = TelemetryCollector(hub, keys, sink)
-            coord = Coordinator(hub, keys, node_kinds(), LINKS)
+            coord = Coordinator(hub, keys, kinds, LINKS)
             for name, sess in zip(NODE_NAMES, sessions):
-                hosts.append(NodeHost(name, sess, keys, LINKS, make_factory(name), ports[name]))
+                hosts.append(NodeHost(name, sess, keys, LINKS, make_factory(name), ports[name], checkpoint(name)))
             for h in hosts:
                 h.wait_ready()
 

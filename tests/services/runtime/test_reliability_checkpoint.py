@@ -1,5 +1,6 @@
 """Item 3: controller checkpoints (atomic, exact, per run) and crash-restart."""
 
+import json
 import os
 
 import numpy as np
@@ -7,9 +8,12 @@ import pytest
 
 from jitterloop.protocol.codec import Codec
 from jitterloop.services.studies.chaos import run_chaos
-from jitterloop.services.runtime.checkpoint import CheckpointWriter, load_checkpoint, run_id, write_atomic
+from jitterloop.services.runtime.checkpoint import (PLANT_FORMAT, CheckpointWriter, checkpoint_path, load_checkpoint,
+                                                    plant_state_from_json, run_id, write_atomic)
+from jitterloop.services.runtime.distributed import run_in_threads
+from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.nodes.controller import ControllerNode
-from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.loop.scenario import Scenario, build_loop
 from jitterloop.services.nodes.messages import BusFrame
 from jitterloop.services.nodes.node import state_digest
 
@@ -216,3 +220,19 @@ def test_a_young_estimate_does_not_predict_the_gap():
     assert s.rls.updates < MIN_UPDATES_TO_PREDICT * s.rls.theta.size
     filled = c._fill_gap(s, s.fv + 3)
     assert filled.y_hist[:2] == (s.y_hist[0], s.y_hist[0])
+
+
+def test_zenoh_hosts_write_the_checkpoints_and_the_run_is_unchanged(tmp_path):
+    """Under the virtual clock the controller's and the plant's hosts (not the nodes)
+    write the checkpoints; the run is the in-process one to the bit, and the files
+    hold the final states of the in-process nodes."""
+    sc = Scenario("second", "rd75", 2, 0, n_samples=30)
+    campaign = run_in_threads([sc], prefix="test/ckpt", checkpoint_dir=tmp_path)
+    rt = InProcessRuntime(build_loop(sc)).run()
+    key = lambda nr: (nr[0], repr(sorted(nr[1].items())))  # noqa: E731
+    assert sorted(map(key, campaign.telemetry[0])) == sorted(map(key, rt.telemetry))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.checkpoint.json", "plant.checkpoint.json"]
+    for name, decode, fmt in (("controller", None, None), ("plant", plant_state_from_json, PLANT_FORMAT)):
+        doc = json.loads(checkpoint_path(tmp_path, name).read_text())
+        state = load_checkpoint(checkpoint_path(tmp_path, name), doc["run"], *((decode, fmt) if decode else ()))
+        assert state_digest(state) == state_digest(rt.wiring.nodes[name].state), name
