@@ -49,6 +49,7 @@ from jitterloop.protocol.codec import (
     BACKGROUND_IDS,
     COUNTER_MODULO,
     DBC_RESOURCE,
+    MAC_SIGNAL,
     LOOPS,
     SAMPLE_IDS,
     SIGNAL_MAX,
@@ -133,6 +134,7 @@ __all__ = [
     "SIGNAL_MAX",
     "COUNTER_MODULO",
     "DBC_RESOURCE",
+    "MAC_SIGNAL",
     # keys
     "LoopKeys",
     "KeyExprError",

@@ -13,9 +13,9 @@ Each loop has its own copy of the two messages, named ``L{n}_M1_Sample`` and
 loop   message            id     payload (8 bytes, Intel byte order)
 =====  =================  =====  =====================================
 l1     L1_M2_Actuation    0x108  u: int32 x 1e-6, counter: uint8 (byte
-                                 4), apply: bit 40; bits 41..63 reserved
+                                 4), apply: bit 40; secoc_mac: bits 41..63
 l1     L1_M1_Sample       0x110  y: int32 x 1e-6, counter: uint8 (byte
-                                 4); bytes 5..7 reserved
+                                 4); secoc_mac: bytes 5..7
 l2     L2_M2_Actuation    0x118  as L1_M2_Actuation
 l2     L2_M1_Sample       0x120  as L1_M1_Sample
 -      BG_Fast            0x080  background, periodic 10 ms
@@ -23,9 +23,11 @@ l2     L2_M1_Sample       0x120  as L1_M1_Sample
 -      BG_Sporadic        0x300  background, sporadic
 =====  =================  =====  =====================================
 
-M2 has a lower id (higher priority) than M1 of the same loop. Reserved bits
-are sent as zero and ignored on receipt; bytes 5..7 of M1 are kept for a
-SecOC freshness value and truncated MAC (24 bits).
+M2 has a lower id (higher priority) than M1 of the same loop. The DBC names
+the SecOC bits ``secoc_mac`` (M1 bytes 5..7, M2 bits 41..63): sent as zero
+without SecOC and ignored on receipt by the loop decoders. ``y`` and ``u``
+carry unit ``1`` (the paper's normalised plants); the DBC gives each loop
+message its ``GenMsgCycleTime`` (the sampling period, ms).
 
 The range of a signal is the DBC's ``[minimum, maximum]``, with cantools'
 tolerance of 1e-6 of the scale so that every decoded value re-encodes.
@@ -69,6 +71,7 @@ __all__ = [
     "SIGNAL_MAX",
     "COUNTER_MODULO",
     "DBC_RESOURCE",
+    "MAC_SIGNAL",
     "load_database",
     "quantize",
 ]
@@ -89,6 +92,10 @@ SIGNAL_MIN = -2147.483648
 SIGNAL_MAX = 2147.483647
 #: The sequence counters count modulo 256 (8 bits).
 COUNTER_MODULO = 256
+#: Name of the SecOC truncated-MAC signal of M1 and M2 in the DBC (zero
+#: without SecOC; :mod:`jitterloop.protocol.secoc` fills it). The codec's
+#: encoders leave it zero and its loop decoders ignore it.
+MAC_SIGNAL = "secoc_mac"
 #: Name of the DBC file inside the ``protocol`` package.
 DBC_RESOURCE = "jitterloop.dbc"
 
@@ -319,10 +326,10 @@ class Codec:
         for loop in LOOPS:
             number = loop[1:]
             self._samples[loop] = self._checked_message(
-                f"L{number}_M1_Sample", SAMPLE_IDS[loop], "y", ("y", "counter")
+                f"L{number}_M1_Sample", SAMPLE_IDS[loop], "y", ("y", "counter", MAC_SIGNAL)
             )
             self._actuations[loop] = self._checked_message(
-                f"L{number}_M2_Actuation", ACTUATION_IDS[loop], "u", ("u", "counter", "apply")
+                f"L{number}_M2_Actuation", ACTUATION_IDS[loop], "u", ("u", "counter", "apply", MAC_SIGNAL)
             )
             self._kind[f"L{number}_M1_Sample"] = ("sample", loop)
             self._kind[f"L{number}_M2_Actuation"] = ("actuation", loop)
@@ -357,6 +364,12 @@ class Codec:
         names = tuple(sorted(signal.name for signal in message.signals))
         if names != tuple(sorted(signals)):
             raise ValueError(f"DBC message {name}: expected signals {sorted(signals)}, got {list(names)}")
+        mac = message.get_signal_by_name(MAC_SIGNAL)
+        placed = (mac.start, mac.length, mac.byte_order, mac.is_signed)
+        want = _MAC_LAYOUT[value_signal]
+        if placed != want:
+            raise ValueError(f"DBC signal {name}.{MAC_SIGNAL}: expected (start, length, byte order, signed) "
+                             f"= {want}, got {placed}")
         value = message.get_signal_by_name(value_signal)
         layout = (value.conversion.scale, value.conversion.offset, value.minimum, value.maximum)
         if layout != (SIGNAL_SCALE, 0, SIGNAL_MIN, SIGNAL_MAX):
@@ -509,7 +522,8 @@ class Codec:
         DBC): same checks and the same bytes as cantools (tested on random
         values), at a fraction of the cost - these two frames go out every sample."""
         value_name = "y" if kind == "sample" else "u"
-        checked = {sig.name: _checked_value(message, sig, signals[sig.name]) for sig in message.signals}
+        checked = {sig.name: _checked_value(message, sig, signals[sig.name])
+                   for sig in message.signals if sig.name in signals}
         raw = _scaled_to_raw(checked[value_name])
         if kind == "sample":
             data = _M1.pack(raw, checked["counter"])
@@ -635,6 +649,8 @@ class Codec:
 
 
 _LOOP_SIGNALS = {"sample": {"y", "counter"}, "actuation": {"u", "counter", "apply"}}
+# where the DBC must put the SecOC MAC of M1 (value signal y) and M2 (u): the bits SecOC fills
+_MAC_LAYOUT = {"y": (40, 24, "little_endian", False), "u": (41, 23, "little_endian", False)}
 _M1 = struct.Struct("<iB3x")  # y (int32, 1e-6), counter, 24 reserved bits
 _M2 = struct.Struct("<iBB2x")  # u (int32, 1e-6), counter, apply (bit 40), reserved
 _M1_VALUES = struct.Struct("<iB")  # what M1 decodes from (the reserved bytes may carry a MAC)

@@ -102,8 +102,8 @@ def test_codec_rejects_a_dbc_that_breaks_the_contract():
     with pytest.raises(ValueError, match="L1_M1_Sample: expected standard id 0x110, got 0x111"):
         Codec(moved)
     rescaled = cantools.database.load_string(dbc_text().replace(
-        " SG_ u : 0|32@1- (1e-06,0) [-2147.483648|2147.483647] \"\" L2_Actuator",
-        " SG_ u : 0|32@1- (1e-05,0) [-21474.83648|21474.83647] \"\" L2_Actuator"))
+        " SG_ u : 0|32@1- (1e-06,0) [-2147.483648|2147.483647] \"1\" L2_Actuator",
+        " SG_ u : 0|32@1- (1e-05,0) [-21474.83648|21474.83647] \"1\" L2_Actuator"))
     with pytest.raises(ValueError, match=r"L2_M2_Actuation\.u"):
         Codec(rescaled)
 
@@ -376,8 +376,8 @@ def test_direct_packing_of_m1_and_m2_gives_cantools_bytes():
             c = i % 256
             m1 = codec.database.get_message_by_name(f"L{loop[1]}_M1_Sample")
             m2 = codec.database.get_message_by_name(f"L{loop[1]}_M2_Actuation")
-            ref1 = m1.encode({"y": float(v), "counter": c}, scaling=True, padding=False, strict=False)
-            ref2 = m2.encode({"u": float(v), "counter": c, "apply": i % 2}, scaling=True, padding=False, strict=False)
+            ref1 = m1.encode({"y": float(v), "counter": c, "secoc_mac": 0}, scaling=True, padding=False, strict=False)
+            ref2 = m2.encode({"u": float(v), "counter": c, "apply": i % 2, "secoc_mac": 0}, scaling=True, padding=False, strict=False)
             assert codec.encode_sample(loop, float(v), c).data == ref1, v
             assert codec.encode_actuation(loop, float(v), c, bool(i % 2)).data == ref2, v
 
