@@ -35,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "report": "report",
     "view": "record",
     "analyze": "record",
+    "export-can": "export_can",
     "sensitivity": "sensitivity",
     "chaos": "chaos",
 }

@@ -1,0 +1,99 @@
+"""jitterloop.analysis.can_export and ``jitterloop export-can``: every format read back, frame for frame."""
+
+from __future__ import annotations
+
+import json
+
+import can
+import cantools
+import pytest
+
+from jitterloop.analysis.can_export import CAN_LOG_FORMATS, export_can
+from jitterloop.analysis.recording import read_recording
+from jitterloop.protocol.codec import DBC_RESOURCE, quantize
+from jitterloop.services.cli import main
+from jitterloop.services.cli.export_can import FORMATS
+from jitterloop.services.loop.scenario import Scenario, build_loop
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.runtime.recording import RecordingWriter
+
+SCENARIO = Scenario("second", "rd75", 1, 3, n_samples=30)
+# how far each format's timestamps may be from the bus time: text formats round to 1 us, BLF truncates to 1 ns
+RESOLUTION = {".log": 0.51e-6, ".asc": 0.51e-6, ".blf": 1e-9, ".csv": 1e-12}
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("canlog") / "run.mcap"
+    tel = InProcessRuntime(build_loop(SCENARIO)).run().telemetry
+    with RecordingWriter(path, None, {"h": SCENARIO.period, "plant": "second"}) as w:
+        w.add_many(tel)
+    return path
+
+
+@pytest.fixture(scope="module")
+def dbc():
+    from importlib import resources
+
+    text = resources.files("jitterloop.protocol").joinpath(DBC_RESOURCE).read_text()
+    return cantools.database.load_string(text, database_format="dbc", strict=True)
+
+
+def test_cli_and_library_accept_the_same_suffixes():
+    assert tuple(CAN_LOG_FORMATS) == FORMATS
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_every_frame_reads_back_and_decodes_against_the_dbc(recording, dbc, tmp_path, suffix):
+    rec = read_recording(recording)
+    bus = sorted(rec.channel("bus"), key=lambda r: r["t"])
+    samples = {r["k"]: r["y"] for r in rec.channel("sample")}
+    control = {r["k"]: r["u"] for r in rec.channel("control")}
+    out = tmp_path / f"bus{suffix}"
+    result = export_can(recording, out)
+    assert result.frames == len(bus) > 2 * SCENARIO.n_samples - 2
+    back = list(can.LogReader(out))
+    assert len(back) == len(bus)
+    n_m1 = n_m2 = 0
+    for msg, r in zip(back, bus):
+        assert msg.arbitration_id == r["id"] and not msg.is_extended_id
+        assert bytes(msg.data) == bytes.fromhex(r["data"])
+        assert abs(msg.timestamp - r["t"]) <= RESOLUTION[suffix] + 1e-12
+        decoded = dbc.decode_message(msg.arbitration_id, bytes(msg.data))
+        if r["id"] == 0x110:  # M1 of loop 1: y as the sensor sampled it, through the wire's resolution
+            assert decoded["y"] == quantize(samples[r["k"]]) and decoded["counter"] == r["k"] % 256
+            n_m1 += 1
+        elif r["id"] == 0x108:
+            assert decoded["u"] == pytest.approx(control[r["k"]], abs=5e-7) and decoded["apply"] == 1
+            n_m2 += 1
+    assert n_m1 == len(samples) and n_m2 == len(control)  # every sample and every actuation went over the bus
+
+
+def test_candump_log_decodes_with_the_cantools_command_line(recording, tmp_path):
+    import subprocess
+    import sys
+    from importlib import resources
+
+    out = tmp_path / "bus.log"
+    export_can(recording, out)
+    dbc_path = resources.files("jitterloop.protocol").joinpath(DBC_RESOURCE)
+    proc = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(dbc_path)],
+                          input=out.read_text(), capture_output=True, text=True, check=True)
+    lines = [l for l in proc.stdout.splitlines() if "L1_M1_Sample" in l]
+    assert len(lines) >= SCENARIO.n_samples - 1 and "y: " in lines[0]
+
+
+def test_cli_export_can(recording, tmp_path, capsys):
+    out = tmp_path / "x.blf"
+    assert main(["export-can", str(recording), str(out), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got["frames"] == len(list(can.LogReader(out)))
+    assert main(["export-can", str(recording), str(tmp_path / "x.txt")]) == 2
+    assert "expected a file ending .log, .asc, .blf, .csv" in capsys.readouterr().err
+    assert main(["export-can", str(recording), str(out)]) == 2  # exists
+    assert main(["export-can", str(tmp_path / "none.mcap"), str(tmp_path / "y.log")]) == 2
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap")
+    assert main(["export-can", str(bad), str(tmp_path / "y.log")]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
+    assert not (tmp_path / "y.log").exists()
