@@ -3,8 +3,14 @@
 The recorder (``jitterloop.services.runtime.recording.RecordingWriter``) writes one MCAP channel
 per (node, channel), topic ``/<node>/<ch>``, JSON messages (the telemetry
 record unchanged), a JSON schema ``jitterloop.<ch>`` per channel name, and a
-metadata record ``jitterloop.run`` holding the run configuration. The
-channels and their fields:
+metadata record ``jitterloop.run`` holding the run configuration (plain
+strings since format 2, with the types record ``jitterloop.run.types``;
+format 1's JSON-encoded values are read too: :mod:`jitterloop.protocol.recording`),
+attachments (the DBC, the run configuration) and a ``foxglove.Log`` channel
+``/log`` (read into ``Recording.logs``, not into the records). Topics are
+``/<node>/<ch>`` without repeating the node (``/bus``, ``/plant/init``; older
+files have ``/bus/bus``): the node and the channel come from each channel's
+metadata, so both read the same. The channels and their fields:
 
 ============== ========== =====================================================
 channel        node       fields (besides ``ch`` and ``t``, simulated time, s)
@@ -79,7 +85,7 @@ from dataclasses import dataclass, field
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Metadata, Schema
+from mcap.records import Attachment, Channel, Metadata, Schema
 
 from jitterloop.plant.delays import DelayProfile, delay_profile, profile_from_spec
 from jitterloop.plant.lti import PRESETS, preset
@@ -88,7 +94,7 @@ from jitterloop.analysis.convergence import DEFAULT_ATOL, DEFAULT_RTOL, converge
 from jitterloop.analysis.metrics import RunMetrics, run_metrics
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
 
-from jitterloop.protocol.recording import METADATA_NAME
+from jitterloop.protocol.recording import LOG_SCHEMA_NAME, METADATA_NAME, METADATA_TYPES_NAME, decode_metadata
 
 __all__ = [
     "RecordingError",
@@ -110,6 +116,7 @@ _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, com
 _U64 = struct.Struct("<Q")
 _CHUNK, _MESSAGE, _SCHEMA, _CHANNEL = int(Opcode.CHUNK), int(Opcode.MESSAGE), int(Opcode.SCHEMA), int(Opcode.CHANNEL)
 _METADATA, _DATA_END, _FOOTER = int(Opcode.METADATA), int(Opcode.DATA_END), int(Opcode.FOOTER)
+_ATTACHMENT = int(Opcode.ATTACHMENT)
 _NONFINITE = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
 
 
@@ -160,6 +167,12 @@ class Recording:
         its complete chunks.
     corrupted_chunks : int
         Chunks dropped because their CRC (or decompression) failed.
+    attachments : dict of str to bytes
+        The files stored in the recording (format 2 on: ``protocol/jitterloop.dbc``,
+        ``config/run.json``, ``config/scenario.json``, a service's configuration).
+    logs : list of dict
+        The ``foxglove.Log`` messages of the ``/log`` channel (drops and
+        service warnings), in time order; not among ``records``.
     """
 
     path: str
@@ -169,6 +182,8 @@ class Recording:
     warnings: list = field(default_factory=list)
     truncated: bool = False
     corrupted_chunks: int = 0
+    attachments: dict = field(default_factory=dict)
+    logs: list = field(default_factory=list)
 
     def __iter__(self):
         yield from (self.metadata, self.records, self.channels, self.warnings, self.truncated)
@@ -296,6 +311,8 @@ def _read(path: str) -> Recording:
     channels: dict[int, Channel] = {}
     msgs: list[tuple[int, int, int, bytes]] = []  # (log_time, arrival order, channel id, data)
     metadata: dict | None = None
+    types: dict | None = None
+    attachments: dict[str, bytes] = {}
     bad_chunks = n_chunk = 0
     complete = truncated_summary = False
     pos = 8
@@ -321,6 +338,12 @@ def _read(path: str) -> Recording:
         elif opcode == _MESSAGE:
             cid, _, t = _MSG_HEAD.unpack_from(buf, start)
             msgs.append((t, len(msgs), cid, buf[start + _MSG_HEAD.size + 8:end]))
+        elif opcode == _ATTACHMENT:
+            try:
+                a = Attachment.read(ReadDataStream(BytesIO(buf[start:end])))
+                attachments[a.name] = bytes(a.data)
+            except Exception as exc:
+                warnings.append(f"{path}: the attachment record at byte {pos} is damaged ({exc})")
         elif opcode in (_SCHEMA, _CHANNEL, _METADATA):
             try:
                 r = _parse(opcode, buf[start:end])
@@ -332,12 +355,9 @@ def _read(path: str) -> Recording:
             elif opcode != _METADATA:
                 (schemas if opcode == _SCHEMA else channels).setdefault(r.id, r)
             elif r.name == METADATA_NAME and metadata is None:
-                metadata = {}
-                for k, v in r.metadata.items():
-                    try:
-                        metadata[k] = json.loads(v)
-                    except ValueError:
-                        metadata[k] = v
+                metadata = dict(r.metadata)
+            elif r.name == METADATA_TYPES_NAME and types is None:
+                types = dict(r.metadata)
         elif opcode == _DATA_END:
             (crc,) = struct.unpack_from("<I", buf, start)
             if crc != 0 and zlib.crc32(buf[:pos]) != crc and bad_chunks == 0:
@@ -363,6 +383,7 @@ def _read(path: str) -> Recording:
     if metadata is None:
         raise RecordingError(f"{path}: no {METADATA_NAME!r} metadata record: not a jitterloop recording"
                              + (f" ({'; '.join(warnings)})" if warnings else ""))
+    metadata = decode_metadata(metadata, types)  # no types record: format 1, every value JSON text
 
     # group by channel, decode each channel's messages in one JSON parse
     msgs.sort()
@@ -372,11 +393,21 @@ def _read(path: str) -> Recording:
     decoded: list = [None] * len(msgs)
     nodes: list = [None] * len(msgs)
     infos = []
+    logs: list = []
     lost = 0
     for cid, idx in by_channel.items():
         chan = channels.get(cid)
         if chan is None:
             lost += len(idx)
+            continue
+        schema = schemas.get(chan.schema_id)
+        if schema is not None and schema.name == LOG_SCHEMA_NAME:  # the log: beside the records, not among them
+            try:
+                logs.extend(_decode([msgs[i][3] for i in idx]))
+            except ValueError as exc:
+                warnings.append(f"{path}: log messages on {chan.topic} are not valid JSON ({exc}): not used")
+                continue
+            infos.append(ChannelInfo(chan.topic, "", "log", schema.name, {}, len(idx)))
             continue
         node = chan.metadata.get("node") or chan.topic.strip("/").split("/")[0]
         try:
@@ -387,7 +418,6 @@ def _read(path: str) -> Recording:
         for i, r in zip(idx, recs):
             decoded[i] = r
             nodes[i] = node
-        schema = schemas.get(chan.schema_id)
         try:
             sdict = json.loads(schema.data) if schema is not None and schema.data else {}
         except ValueError:
@@ -398,7 +428,7 @@ def _read(path: str) -> Recording:
         warnings.append(f"{path}: {lost} message(s) on channels whose definition was in a lost chunk: not used")
     out = [(n, r) for n, r in zip(nodes, decoded) if r is not None]
     infos.sort(key=lambda c: c.topic)
-    return Recording(path, metadata, out, tuple(infos), warnings, truncated, bad_chunks)
+    return Recording(path, metadata, out, tuple(infos), warnings, truncated, bad_chunks, attachments, logs)
 
 
 def runlogs(recording: Recording, nodes=None) -> RunLog:

@@ -69,7 +69,20 @@ from jitterloop.protocol.codec import (
     quantize,
 )
 from jitterloop.protocol.keys import DEFAULT_PREFIX, KeyExprError, LoopKeys, validate_chunk, validate_prefix
-from jitterloop.protocol.recording import METADATA_NAME, RECORDING_FORMAT
+from jitterloop.protocol.recording import (
+    LOG_LEVELS,
+    LOG_SCHEMA_NAME,
+    LOG_TOPIC,
+    METADATA_NAME,
+    METADATA_TYPES_NAME,
+    PARAMETER_COLOURS,
+    SERIES,
+    RECORDING_FORMAT,
+    RECORDING_FORMATS,
+    decode_metadata,
+    encode_metadata,
+    topic_for,
+)
 
 __all__ = [
     # frame
@@ -143,5 +156,15 @@ __all__ = [
     "validate_chunk",
     # recording
     "METADATA_NAME",
+    "METADATA_TYPES_NAME",
     "RECORDING_FORMAT",
+    "RECORDING_FORMATS",
+    "LOG_TOPIC",
+    "LOG_SCHEMA_NAME",
+    "LOG_LEVELS",
+    "encode_metadata",
+    "decode_metadata",
+    "topic_for",
+    "SERIES",
+    "PARAMETER_COLOURS",
 ]

@@ -69,9 +69,15 @@ class RecorderService:
     file is never overwritten: the run is recorded under a new name.
     """
 
-    def __init__(self, session, keys: LoopKeys, out: Path):
+    def __init__(self, session, keys: LoopKeys, out: Path, config_path: str | None = None):
         self.keys = keys
         self.out = Path(out)
+        self._config_text = None
+        if config_path:  # stored in every recording (config/services.toml)
+            try:
+                self._config_text = Path(config_path).read_bytes()
+            except OSError:
+                self._config_text = None
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._subs = [
             session.declare_subscriber(keys.telemetry_all, lambda s: self._q.put(("tel", s.payload.to_bytes()))),
@@ -99,7 +105,8 @@ class RecorderService:
                 break
         scenario = Scenario(**setup["scenario"])
         meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
-        return RecordingWriter(mcap, rrd, meta), {"mcap": str(mcap), "rrd": str(rrd)}
+        extra = {"config/services.toml": ("application/toml", self._config_text)} if self._config_text else None
+        return RecordingWriter(mcap, rrd, meta, attachments=extra), {"mcap": str(mcap), "rrd": str(rrd)}
 
     def serve(self) -> None:
         """Record runs until the coordinator says ``exit``."""
@@ -157,14 +164,15 @@ class RecorderService:
                         flush = {None: int(msg["expected"])}
             if flush is not None and writer is not None and all(
                     (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
-                writer.close()
-                writer = None
                 # records the hosts sent in this run that this file does not hold: lost in transit, or sent
                 # before this recorder started (a restart: they are in the earlier file)
                 missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
                 if missing:
-                    print(f"recorder: run {run}: {missing} telemetry record(s) of this run are not in "
-                          f"{paths.get('mcap')}", file=sys.stderr, flush=True)
+                    line = f"run {run}: {missing} telemetry record(s) of this run are not in {paths.get('mcap')}"
+                    print(f"recorder: {line}", file=sys.stderr, flush=True)
+                    writer.log("recorder", "WARNING", line)  # and in the file's own log
+                writer.close()
+                writer = None
                 self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
                                         "missing": missing, **paths}))
                 flush = None
@@ -217,7 +225,7 @@ def run_service(name: str, config: ServiceConfig) -> int:
                 host.close()
             return 0
         if name == "recorder":
-            rec = RecorderService(session, keys, Path(config.out))
+            rec = RecorderService(session, keys, Path(config.out), config.path)
             try:
                 rec.wait_ready(timeout=120)
                 rec.serve()

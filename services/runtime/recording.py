@@ -6,10 +6,21 @@ simulated time in seconds) and writes them as they come.
 
 MCAP file (the record; Foxglove opens it)
 -----------------------------------------
-* **One MCAP channel per (node, channel)**, topic ``/<node>/<ch>`` (for example
-  ``/controller/control``), message encoding ``json``, channel metadata
-  ``{"node": node, "ch": ch}``. The message is the record itself, unchanged,
-  so reading it back gives the same dict.
+* **One MCAP channel per (node, channel)**, topic ``/<node>/<ch>`` without
+  repeating the node (:func:`jitterloop.protocol.recording.topic_for`:
+  ``/controller/control``, ``/bus``, ``/bus/error``, ``/plant/init``; format 1
+  had ``/bus/bus``), message encoding ``json``, channel metadata
+  ``{"node": node, "ch": ch}`` (what readers go by). The message is the record
+  itself, unchanged, so reading it back gives the same dict.
+* **The log**: channel ``/log``, schema ``foxglove.Log`` (:data:`LOG_SCHEMA`,
+  Foxglove's Log panel opens it): every ``drop`` record also becomes a
+  ``WARNING`` line there, and :meth:`RecordingWriter.log` adds any other
+  (the recorder service's own). Readers keep it apart from the records.
+* **Attachments**: ``protocol/jitterloop.dbc`` (the wire contract the frames
+  of ``/bus`` decode with), ``config/run.json`` (the metadata below, as one
+  JSON document), ``config/scenario.json`` (when the metadata holds a
+  ``scenario``) and whatever the caller adds (the recorder service adds its
+  TOML configuration as ``config/services.toml``).
 * **One schema per channel name** ``jitterloop.<ch>``, encoding ``jsonschema``
   (draft 2020-12), built from :data:`CHANNEL_FIELDS`; a channel not in the
   table gets the permissive fallback schema (``ch`` and ``t`` typed, anything
@@ -28,8 +39,10 @@ MCAP file (the record; Foxglove opens it)
   seen. Wall-clock stamps stay inside the message (keys ``wall_*``).
   ``sequence`` is the writer's arrival counter, which breaks ties.
 * **Metadata record** ``jitterloop.run``: the ``metadata`` dict given to the
-  writer (the run configuration), each value as JSON text, plus
-  ``format = "jitterloop-recording/1"``. Analysis reads ``h`` (sampling
+  writer (the run configuration) as plain strings (a string as it is, any
+  other value as JSON text), plus ``format = jitterloop-recording/2``; the
+  record ``jitterloop.run.types`` names the keys whose text is JSON
+  (:mod:`jitterloop.protocol.recording`). Analysis reads ``h`` (sampling
   period, required), ``plant`` (preset name, for the ISE), ``order``,
   ``model``, ``delay``, ``delay_bound``, ``delay_file`` and ``bitrate``.
 * **Chunks**: a chunk closes when it holds ``chunk_size`` bytes (16 KiB by
@@ -54,13 +67,24 @@ record, the ``.rrd`` is the view.
 
 Rerun file (the view)
 ---------------------
-Application id ``jitterloop``, timeline ``sim_time`` (a duration, seconds of
-simulated time), scalar entities:
+Application id ``jitterloop``. Timelines: ``sim_time`` (a duration, seconds of
+simulated time), ``sample`` (the sample index ``k``; not on ``/bus/load``) and,
+for wall-clock runs (metadata ``clock = wall``), ``wall_time`` (a timestamp:
+the metadata's ``wall_start``, else the moment the writer opened, plus
+``t / speed``). The run's configuration is in the recording as
+``/run/config`` (a text document, the metadata as JSON) and ``/run``
+(``AnyValues``), both static. Each series is styled once, statically, with
+the names and colours of :data:`jitterloop.protocol.recording.SERIES` (the
+report's figures use the same): ``r``, ``u`` and ``u_applied`` are
+``SeriesLines`` with step interpolation (``StepAfter``: held until the next
+value), ``y`` and ``tau`` are ``SeriesPoints`` (samples). Scalar entities:
 
 ==================== ==================================================
 ``/loop/y``          measured output ``y(k)`` at ``t_sample`` (control)
 ``/loop/r``          reference ``r(k)`` at ``t_sample`` (control)
 ``/loop/u``          control signal ``u(k)`` at ``t_sample`` (control)
+``/loop/u_applied``  ``u(k)`` at its actuation instant ``t`` (applied):
+                     the input the plant sees, a staircase
 ``/loop/tau``        sampling-to-actuation delay ``t - t_sample`` of
                      ``applied``, at ``t_sample``
 ``/rls/theta/<name>`` RLS estimate ``a1.., b1..`` at ``t_sample``
@@ -84,12 +108,24 @@ import json
 import math
 import os
 import threading
+import time
 import uuid
 from pathlib import Path
 
 import numpy as np
 
-from jitterloop.protocol.recording import METADATA_NAME, RECORDING_FORMAT
+from jitterloop.protocol.recording import (
+    LOG_LEVELS,
+    LOG_SCHEMA_NAME,
+    LOG_TOPIC,
+    METADATA_NAME,
+    METADATA_TYPES_NAME,
+    PARAMETER_COLOURS,
+    RECORDING_FORMAT,
+    SERIES,
+    encode_metadata,
+    topic_for,
+)
 
 __all__ = [
     "CHUNK_SIZE",
@@ -98,6 +134,7 @@ __all__ = [
     "FALLBACK_SCHEMA",
     "METADATA_NAME",
     "FORMAT",
+    "LOG_SCHEMA",
     "RERUN_BATCH",
     "RecordingWriter",
     "channel_schema",
@@ -187,6 +224,27 @@ def _object_schema(ch: str, fields: dict[str, str], description: str) -> dict:
     }
 
 
+#: JSON schema of the log channel, Foxglove's ``foxglove.Log`` (its JSON encoding: ``timestamp`` as
+#: ``{sec, nsec}``, ``level`` a ``foxglove.LogLevel`` number 0..5).
+LOG_SCHEMA = {
+    "$schema": _DRAFT,
+    "title": LOG_SCHEMA_NAME,
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "title": "time", "description": "Timestamp of log message",
+                      "properties": {"sec": {"type": "integer", "minimum": 0},
+                                     "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+        "level": {"title": "foxglove.LogLevel", "description": "Log level",
+                  "oneOf": [{"title": k, "const": v} for k, v in LOG_LEVELS.items()]},
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+    },
+    "required": ["timestamp", "level", "message", "name", "file", "line"],
+}
+
 #: Schema of a channel that is not in :data:`CHANNEL_FIELDS` (``ch`` filled in).
 FALLBACK_SCHEMA = _object_schema("?", {}, "jitterloop telemetry of a channel without a declared schema")
 
@@ -205,15 +263,6 @@ def channel_schema(ch: str) -> dict:
     if ch in CHANNEL_FIELDS:
         return _object_schema(ch, CHANNEL_FIELDS[ch], f"jitterloop telemetry channel {ch!r}")
     return _object_schema(ch, {}, FALLBACK_SCHEMA["description"])
-
-
-def topic_for(node: str, ch: str) -> str:
-    """MCAP topic of a node's channel.
-
-    >>> topic_for("controller", "control")
-    '/controller/control'
-    """
-    return f"/{node}/{ch}"
 
 
 def _default(obj):
@@ -286,6 +335,10 @@ def _reserve(path: Path):
         raise FileExistsError(f"recording {path} already exists: choose a new name (nothing was overwritten)") from None
 
 
+def _rgb(hex_colour: str) -> list[int]:
+    return [int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)]
+
+
 class _RerunSink:
     """Buffers scalar series per entity; sends them as columns in batches."""
 
@@ -297,15 +350,29 @@ class _RerunSink:
         self.bitrate = float(metadata.get("bitrate", 500_000))
         self.window = float(metadata.get("bus_load_window", metadata.get("h", 1.0)))
         self.order = metadata.get("order")
-        self.series: dict[str, tuple[list[float], list[float]]] = {}
+        self.wall = metadata.get("clock") == "wall"
+        self.speed = float(metadata.get("speed", 1.0) or 1.0)
+        # wall time of simulated t = 0: the wall runtime's start epoch if the metadata has it, else now (the
+        # recorder opens the file at the run's setup, a fraction of a second before its start)
+        self.epoch = float(metadata.get("wall_start", time.time()))
+        self.series: dict[str, tuple[list[float], list[int], list[float]]] = {}
+        self.styled: set[str] = set()
         self.pending = 0
         self.loops: dict[str, int] = {}  # loop suffix -> number of parameters
+        self.last_u: dict[str, float] = {}
         self.bus_window: list[tuple[float, int]] = []
         self.bus_head = 0
         self.bus_bits = 0
         rid = str(metadata.get("run_id") or metadata.get("recording_id") or uuid.uuid4())
         self.rec = rr.RecordingStream("jitterloop", recording_id=rid)
         self.rec.save(str(path), default_blueprint=self.blueprint({"": 0}))
+        # the run's configuration, in the recording (static: it holds on every timeline)
+        text = json.dumps(metadata, default=_default, indent=1, sort_keys=True)
+        self.rec.log("/run/config", rr.TextDocument(text, media_type="text/plain"), static=True)
+        flat = {str(k): (v if isinstance(v, (str, int, float, bool)) else json.dumps(v, default=_default))
+                for k, v in metadata.items() if k not in ("taus",)}
+        if flat:
+            self.rec.log("/run", rr.AnyValues(**flat), static=True)
 
     # -- layout ----------------------------------------------------------
     def blueprint(self, loops: dict[str, int]):
@@ -317,21 +384,49 @@ class _RerunSink:
             views += [
                 rrb.TimeSeriesView(name=f"Output y and reference r{tag}", origin=f"/loop{sfx}",
                                    contents=[f"/loop{sfx}/y", f"/loop{sfx}/r"]),
-                rrb.TimeSeriesView(name=f"Control signal u{tag}", origin=f"/loop{sfx}", contents=[f"/loop{sfx}/u"]),
+                rrb.TimeSeriesView(name=f"Control signal u{tag}", origin=f"/loop{sfx}",
+                                   contents=[f"/loop{sfx}/u", f"/loop{sfx}/u_applied"]),
                 rrb.TimeSeriesView(name=f"Delay tau (s){tag}", origin=f"/loop{sfx}", contents=[f"/loop{sfx}/tau"]),
                 rrb.TimeSeriesView(name=f"Parameter estimates{tag}", origin=f"/rls{sfx}/theta"),
             ]
-        views.append(rrb.TimeSeriesView(name="Bus load", origin="/bus", contents=["/bus/load"]))
+        views.append(rrb.TimeSeriesView(name="Bus load (fraction of the bitrate)", origin="/bus",
+                                        contents=["/bus/load"]))
         return rrb.Blueprint(rrb.Vertical(*views), collapse_panels=True)
 
+    # -- styles ----------------------------------------------------------
+    def _style(self, entity: str) -> None:
+        """The entity's series style, logged once (static), from :data:`SERIES`."""
+        rr = self.rr
+        leaf = entity.rsplit("/", 1)[-1]
+        tag = ""
+        head = entity.split("/")[1]
+        if head.startswith(("loop_", "rls_")):
+            tag = f" ({head.split('_', 1)[1]})"
+        if "/theta/" in entity:
+            names = _param_names(max(self.loops.get(head[3:], 0), 1), self.order)
+            i = names.index(leaf) if leaf in names else 0
+            style = rr.SeriesLines(colors=[_rgb(PARAMETER_COLOURS[i % len(PARAMETER_COLOURS)])], names=[leaf + tag])
+        elif leaf in ("r", "u", "u_applied"):  # held between samples: drawn as a staircase
+            name, colour = SERIES[leaf]
+            style = rr.SeriesLines(colors=[_rgb(colour)], names=[name + tag], interpolation_mode="StepAfter")
+        elif leaf in ("y", "tau"):  # samples: points
+            name, colour = SERIES[leaf]
+            style = rr.SeriesPoints(colors=[_rgb(colour)], names=[name + tag], markers=["circle"], marker_sizes=[2.0])
+        else:
+            name, colour = SERIES["bus_load"]
+            style = rr.SeriesLines(colors=[_rgb(colour)], names=[name])
+        self.rec.log(entity, style, static=True)
+        self.styled.add(entity)
+
     # -- data ------------------------------------------------------------
-    def _point(self, entity: str, t, v) -> None:
-        t, v = float(t), float(v)  # raises on a malformed record before anything is buffered
+    def _point(self, entity: str, t, v, k=-1) -> None:
+        t, v, k = float(t), float(v), int(k)  # raises on a malformed record before anything is buffered
         s = self.series.get(entity)
         if s is None:
-            s = self.series[entity] = ([], [])
+            s = self.series[entity] = ([], [], [])
         s[0].append(t)
-        s[1].append(v)
+        s[1].append(k)
+        s[2].append(v)
         self.pending += 1
 
     def add(self, node: str, rec: dict) -> None:
@@ -339,17 +434,21 @@ class _RerunSink:
         try:
             if ch == "control":
                 sfx = _loop_suffix(node)
-                t = rec["t_sample"]
+                t, k = rec["t_sample"], rec.get("k", -1)
                 base = f"/loop{sfx}"
-                self._point(f"{base}/y", t, rec["y"])
-                self._point(f"{base}/r", t, rec["r"])
-                self._point(f"{base}/u", t, rec["u"])
+                y, r, u = float(rec["y"]), float(rec["r"]), float(rec["u"])
                 theta = rec.get("theta") or ()
+                self._point(f"{base}/y", t, y, k)
+                self._point(f"{base}/r", t, r, k)
+                self._point(f"{base}/u", t, u, k)
                 self.loops[sfx] = len(theta)
                 for name, v in zip(_param_names(len(theta), self.order), theta):
-                    self._point(f"/rls{sfx}/theta/{name}", t, v)
+                    self._point(f"/rls{sfx}/theta/{name}", t, v, k)
             elif ch == "applied":
-                self._point(f"/loop{_loop_suffix(node)}/tau", rec["t_sample"], rec["t"] - rec["t_sample"])
+                sfx = _loop_suffix(node)
+                k = rec.get("k", -1)
+                self._point(f"/loop{sfx}/tau", rec["t_sample"], rec["t"] - rec["t_sample"], k)
+                self._point(f"/loop{sfx}/u_applied", rec["t"], rec["u"], k)
             elif ch == "bus":
                 t, bits = float(rec["t"]), int(rec["bits"])
                 w = self.bus_window
@@ -369,14 +468,19 @@ class _RerunSink:
 
     def send(self) -> None:
         rr = self.rr
-        for entity, (ts, vs) in self.series.items():
+        for entity, (ts, ks, vs) in self.series.items():
             if ts:
-                self.rec.send_columns(
-                    entity,
-                    indexes=[rr.TimeColumn("sim_time", duration=np.asarray(ts, float))],
-                    columns=rr.Scalars.columns(scalars=np.asarray(vs, float)),
-                )
+                if entity not in self.styled:
+                    self._style(entity)
+                t = np.asarray(ts, float)
+                indexes = [rr.TimeColumn("sim_time", duration=t)]
+                if entity != "/bus/load":  # a bus frame is of no one sample (background traffic)
+                    indexes.append(rr.TimeColumn("sample", sequence=np.asarray(ks, np.int64)))
+                if self.wall:
+                    indexes.append(rr.TimeColumn("wall_time", timestamp=self.epoch + t / self.speed))
+                self.rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(vs, float)))
                 ts.clear()
+                ks.clear()
                 vs.clear()
         self.pending = 0
 
@@ -399,7 +503,8 @@ class RecordingWriter:
         The Rerun file to create (must not exist); none by default.
     metadata : dict
         The run configuration, stored in the MCAP metadata record
-        ``jitterloop.run`` (values JSON-encoded). Keys read back by analysis:
+        ``jitterloop.run`` (plain strings; non-strings as JSON text, named in
+        ``jitterloop.run.types``) and as the attachment ``config/run.json``. Keys read back by analysis:
         ``h`` (required there), ``plant``, ``order``, ``model``, ``delay``,
         ``delay_bound``, ``delay_file``; by the Rerun view: ``bitrate``
         (bit/s, default 500 000), ``bus_load_window`` (s, default ``h`` or 1),
@@ -411,6 +516,9 @@ class RecordingWriter:
     durable : bool
         ``fsync`` the MCAP when it is closed (default; off for batches that
         can be re-run, where it costs more than the write itself).
+    attachments : dict, optional
+        More files to store: name to ``bytes``/``str`` or to
+        ``(media_type, data)``; the DBC and the configuration are always stored.
 
     Raises
     ------
@@ -435,7 +543,7 @@ class RecordingWriter:
     """
 
     def __init__(self, mcap_path, rrd_path=None, metadata: dict | None = None, *, chunk_size: int = CHUNK_SIZE,
-                 chunk_span: float = CHUNK_SPAN, durable: bool = True):
+                 chunk_span: float = CHUNK_SPAN, durable: bool = True, attachments: dict | None = None):
         from mcap.writer import CompressionType, Writer
 
         if chunk_size <= 0 or not chunk_span > 0:
@@ -462,9 +570,11 @@ class RecordingWriter:
             self._mcap = Writer(self._file, chunk_size=1 << 40, compression=CompressionType.ZSTD,
                                 enable_crcs=True, enable_data_crcs=True)
             self._mcap.start(profile="", library="jitterloop")
-            meta = {str(k): json.dumps(v, default=_default) for k, v in self.metadata.items()}
-            meta["format"] = json.dumps(FORMAT)
-            self._mcap.add_metadata(METADATA_NAME, meta)
+            plain, types = encode_metadata(dict(self.metadata, format=FORMAT), default=_default)
+            self._mcap.add_metadata(METADATA_NAME, plain)
+            self._mcap.add_metadata(METADATA_TYPES_NAME, types)
+            for name, (media_type, data) in self._attachments(attachments).items():
+                self._mcap.add_attachment(0, 0, name, media_type, data)
             self._mcap.flush()
         except BaseException:
             self._file.close()
@@ -473,12 +583,34 @@ class RecordingWriter:
             raise
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
+        self._log_channel: int | None = None
         self._seq = 0
         self._now = 0
         self._chunk_bytes = 0
         self._chunk_t0: int | None = None
         self.count = 0  #: records written
+        self.logs = 0  #: log lines written (``/log``)
         self.errors: list[str] = []  #: what went wrong with the Rerun view (the MCAP is unaffected)
+
+    def _attachments(self, extra: dict | None) -> dict:
+        """The files stored in the recording: the DBC, the run configuration, then ``extra``."""
+        from importlib import resources
+
+        from jitterloop.protocol.codec import DBC_RESOURCE
+
+        out = {
+            f"protocol/{DBC_RESOURCE}": ("text/plain",
+                                         resources.files("jitterloop.protocol").joinpath(DBC_RESOURCE).read_bytes()),
+            "config/run.json": ("application/json",
+                                json.dumps(self.metadata, default=_default, indent=1, sort_keys=True).encode()),
+        }
+        if isinstance(self.metadata.get("scenario"), dict):
+            out["config/scenario.json"] = ("application/json",
+                                           json.dumps(self.metadata["scenario"], default=_default, indent=1).encode())
+        for name, value in (extra or {}).items():
+            media_type, data = value if isinstance(value, tuple) else ("application/octet-stream", value)
+            out[str(name)] = (str(media_type), data.encode() if isinstance(data, str) else bytes(data))
+        return out
 
     # -- context manager -------------------------------------------------
     def __enter__(self) -> RecordingWriter:
@@ -500,6 +632,41 @@ class RecordingWriter:
                 topic_for(node, ch), "json", sid, {"node": node, "ch": ch})
         return cid
 
+    def _log_record(self, name: str, level: int, message: str, t_ns: int) -> None:
+        if self._log_channel is None:
+            sid = self._mcap.register_schema(LOG_SCHEMA_NAME, "jsonschema",
+                                             json.dumps(LOG_SCHEMA, separators=(",", ":")).encode())
+            self._log_channel = self._mcap.register_channel(LOG_TOPIC, "json", sid, {"kind": "log"})
+        doc = {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}, "level": int(level),
+               "message": message, "name": name, "file": "", "line": 0}
+        data = json.dumps(doc, separators=(",", ":")).encode()
+        self._mcap.add_message(self._log_channel, t_ns, data, t_ns, self._seq & 0xFFFFFFFF)
+        self._seq += 1
+        self.logs += 1
+        self._chunk_bytes += len(data) + 31
+
+    def log(self, name: str, level: str | int, message: str, t: float | None = None) -> None:
+        """Write one log line to the ``/log`` channel (``foxglove.Log``; thread-safe).
+
+        Parameters
+        ----------
+        name : str
+            The node or service that says it.
+        level : str or int
+            ``DEBUG``, ``INFO``, ``WARNING``, ``ERROR``, ``FATAL`` (or 0..5).
+        message : str
+        t : float, optional
+            Simulated time, s (default: the last time written).
+        """
+        lv = LOG_LEVELS.get(str(level).upper()) if isinstance(level, str) else int(level)
+        if lv is None or not 0 <= lv <= 5:
+            raise ValueError(f"log level: expected one of {', '.join(LOG_LEVELS)} or 0..5, got {level!r}")
+        with self._lock:
+            if self._closed:
+                raise ValueError(f"recording {self.mcap_path} is closed")
+            t_ns = self._now if t is None or not math.isfinite(t) else max(0, round(t * 1e9))
+            self._log_record(str(name), lv, str(message), t_ns)
+
     def add(self, node: str, record: dict) -> None:
         """Write one telemetry record of ``node`` (thread-safe)."""
         ch = record.get("ch")
@@ -517,6 +684,11 @@ class RecordingWriter:
             self._seq += 1
             self.count += 1
             self._chunk_bytes += len(data) + 31
+            if ch == "drop":  # a drop is also a warning in the log (Foxglove's Log panel)
+                detail = record.get("detail")
+                self._log_record(str(record.get("node", node)), LOG_LEVELS["WARNING"],
+                                 f"drop: {record.get('reason', '?')}" + (f" ({detail})" if detail not in (None, "") else ""),
+                                 self._now)
             if self._chunk_t0 is None:
                 self._chunk_t0 = self._now
             if self._chunk_bytes >= self.chunk_size or abs(self._now - self._chunk_t0) >= self.chunk_span_ns:

@@ -117,7 +117,7 @@ def test_a_flipped_byte_inside_a_chunk_is_reported_not_used(telemetry, mcap_file
 def test_damage_outside_chunks_is_caught_by_the_data_crc(mcap_file, tmp_path):
     data = bytearray(mcap_file.read_bytes())
     first_chunk = chunk_offsets(mcap_file)[0][0]
-    i = data.index(b"jitterloop-recording/1")  # inside the metadata record, before any chunk
+    i = data.index(b"jitterloop-recording/2")  # inside the metadata record, before any chunk
     assert i < first_chunk
     data[i + 2] ^= 0x01
     p = tmp_path / "meta.mcap"

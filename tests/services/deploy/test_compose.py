@@ -60,7 +60,7 @@ VALID_NAMES = EXPECTED_SERVICES
 #: The reference experiment compose runs.
 REFERENCE = (Scenario("first", "ref", 1, 0), Scenario("first", "ref", 2, 0))
 #: Channels every run's recording holds (the README's list).
-TOPICS = {"/sensor/sample", "/controller/control", "/actuator/applied", "/bus/bus", "/plant/plant_init"}
+TOPICS = {"/sensor/sample", "/controller/control", "/actuator/applied", "/bus", "/plant/init"}
 ISE_RTOL = 0.01
 #: Bounds of the launch (a hang fails the test instead of stalling CI).
 COORDINATOR_TIMEOUT = 90.0

@@ -23,10 +23,10 @@ from jitterloop.services.cli import record as cli_record
 from jitterloop.services.cli import main
 from jitterloop.services.loop.scenario import Scenario, build_loop
 from jitterloop.services.runtime.inproc import InProcessRuntime
-from jitterloop.services.runtime.recording import CHANNEL_FIELDS, RecordingWriter, channel_schema
+from jitterloop.services.runtime.recording import CHANNEL_FIELDS, LOG_SCHEMA, RecordingWriter, channel_schema, topic_for
 
 SCENARIO = Scenario("first", "rd75", 2, 0)
-TOPICS = {"/sensor/sample", "/controller/control", "/actuator/applied", "/bus/bus", "/plant/plant_init"}
+TOPICS = {"/sensor/sample", "/controller/control", "/actuator/applied", "/bus", "/plant/init"}
 RERUN = str(Path(sys.executable).parent / "rerun")
 ENV = dict(os.environ, CI="1")
 
@@ -119,9 +119,9 @@ def test_mcap_reader_channels_schemas_and_every_message_valid(telemetry, recorde
         assert set(topics) == TOPICS
         for topic, c in topics.items():
             s = summary.schemas[c.schema_id]
-            ch = topic.rsplit("/", 1)[-1]
+            ch = c.metadata["ch"]
             assert (c.message_encoding, s.encoding, s.name) == ("json", "jsonschema", f"jitterloop.{ch}")
-            assert c.metadata == {"node": topic.split("/")[1], "ch": ch}
+            assert topic == topic_for(c.metadata["node"], ch) and set(c.metadata) == {"node", "ch"}
             assert json.loads(s.data) == channel_schema(ch)
         n = 0
         for schema, channel, message in reader.iter_messages(log_time_order=False):
@@ -131,8 +131,12 @@ def test_mcap_reader_channels_schemas_and_every_message_valid(telemetry, recorde
             n += 1
         assert n == len(telemetry)
         meta = list(reader.iter_metadata())
-        assert [m.name for m in meta] == ["jitterloop.run"]
-        assert json.loads(meta[0].metadata["h"]) == SCENARIO.period
+        assert [m.name for m in meta] == ["jitterloop.run", "jitterloop.run.types"]
+        plain, types = meta[0].metadata, meta[1].metadata
+        assert plain["plant"] == "first" and plain["format"] == "jitterloop-recording/2"  # plain strings
+        assert float(plain["h"]) == SCENARIO.period and types["h"] == "json" and "plant" not in types
+        names = [a.name for a in reader.iter_attachments()]
+        assert names == ["protocol/jitterloop.dbc", "config/run.json"]
 
 
 def test_schemas_are_documented_and_self_consistent():
@@ -250,8 +254,8 @@ def test_rrd_verifies_and_holds_the_entities(recorded):
     assert reader.blueprints()
     rows: dict[str, int] = {}
     for chunk in reader.stream().collect().stream():
-        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
-        if not chunk.is_static:
+        if not chunk.is_static:  # the static rows are the series' styles and the run's configuration
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
             assert "sim_time" in chunk.timeline_names
     n = SCENARIO.n_samples
     for e in ("/loop/y", "/loop/r", "/loop/u", "/loop/tau", "/rls/theta/a1", "/rls/theta/b1", "/rls/theta/b2"):
@@ -267,7 +271,8 @@ def test_bus_load_is_bits_over_bitrate_and_window(tmp_path):
                           "t_queued": 0.0, "t_start": 0.0, "retries": 0, "data": ""})
     import rerun as rr
 
-    (chunk,) = [c for c in rr.chunk.RrdReader(path).stream().collect().stream() if c.entity_path == "/bus/load"]
+    (chunk,) = [c for c in rr.chunk.RrdReader(path).stream().collect().stream()
+                if c.entity_path == "/bus/load" and not c.is_static]
     batch = chunk.to_record_batch()
     col = [c for c in batch.schema.names if "scalars" in c.lower()][0]
     values = [v[0] for v in batch.column(col).to_pylist()]
@@ -320,3 +325,175 @@ def test_a_failed_open_leaves_no_files(tmp_path):
     with pytest.raises(TypeError, match="not JSON-serialisable"):
         RecordingWriter(tmp_path / "b.mcap", tmp_path / "b.rrd", {"h": 1.0, "note": object()})
     assert list(tmp_path.iterdir()) == []
+
+
+# -- format 2: plain metadata, attachments, the foxglove.Log channel; format 1 still read -------------
+
+def test_attachments_hold_the_dbc_and_the_configuration(tmp_path):
+    import cantools
+
+    from jitterloop.protocol.codec import Codec
+
+    md = {"h": 0.33, "plant": "second", "scenario": {"plant": "second", "delay": "rd75"}}
+    with RecordingWriter(tmp_path / "a.mcap", None, md, attachments={"config/services.toml": ("application/toml", "x = 1")}) as w:
+        w.add("sensor", {"ch": "sample", "k": 0, "t": 0.0, "t_sent": 0.0, "y": 0.0})
+    rec = read_recording(tmp_path / "a.mcap")
+    assert set(rec.attachments) == {"protocol/jitterloop.dbc", "config/run.json", "config/scenario.json",
+                                    "config/services.toml"}
+    db = cantools.database.load_string(rec.attachments["protocol/jitterloop.dbc"].decode(), database_format="dbc",
+                                       strict=True)
+    assert sorted(m.name for m in db.messages) == sorted(m.name for m in Codec().database.messages)
+    assert json.loads(rec.attachments["config/run.json"]) == md
+    assert json.loads(rec.attachments["config/scenario.json"]) == md["scenario"]
+    assert rec.attachments["config/services.toml"] == b"x = 1"
+    with open(tmp_path / "a.mcap", "rb") as f:  # mcap's own reader agrees
+        got = {a.name: (a.media_type, a.data) for a in make_reader(f).iter_attachments()}
+    assert got["config/services.toml"] == ("application/toml", b"x = 1")
+
+
+def test_metadata_round_trips_its_types(tmp_path):
+    md = {"h": 0.33, "plant": "first", "seed": 3, "note": "0.5", "flag": True, "none": None, "taus": [0.1, 0.2],
+          "nested": {"a": [1, "b"]}, "text": "say \"hi\""}
+    with RecordingWriter(tmp_path / "m.mcap", None, md):
+        pass
+    rec = read_recording(tmp_path / "m.mcap")
+    assert rec.metadata == dict(md, format="jitterloop-recording/2")
+    assert type(rec.metadata["note"]) is str and type(rec.metadata["seed"]) is int
+
+
+def test_drops_and_log_lines_are_foxglove_log_messages(tmp_path):
+    from jsonschema import Draft202012Validator
+
+    path = tmp_path / "l.mcap"
+    with RecordingWriter(path, None, {"h": 1.0}) as w:
+        w.add("sensor", {"ch": "sample", "k": 0, "t": 0.5, "t_sent": 0.5, "y": 0.0})
+        w.add("controller", {"ch": "drop", "t": 1.25, "node": "controller", "reason": "mac", "detail": "k=3"})
+        w.log("recorder", "info", "run 0 recorded", t=2.0)
+        with pytest.raises(ValueError, match="log level"):
+            w.log("recorder", "loud", "x")
+    rec = read_recording(path)
+    assert [r["ch"] for _, r in rec.records] == ["sample", "drop"]  # the log is not among the records
+    assert rec.logs == [
+        {"timestamp": {"sec": 1, "nsec": 250_000_000}, "level": 3, "message": "drop: mac (k=3)",
+         "name": "controller", "file": "", "line": 0},
+        {"timestamp": {"sec": 2, "nsec": 0}, "level": 2, "message": "run 0 recorded", "name": "recorder",
+         "file": "", "line": 0},
+    ]
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        logs = [(s, c, m) for s, c, m in reader.iter_messages(topics=["/log"])]
+    assert len(logs) == 2
+    for schema, channel, message in logs:
+        assert (schema.name, schema.encoding, channel.message_encoding) == ("foxglove.Log", "jsonschema", "json")
+        Draft202012Validator(json.loads(schema.data)).validate(json.loads(message.data))
+        assert message.log_time == json.loads(message.data)["timestamp"]["sec"] * 10**9 + \
+            json.loads(message.data)["timestamp"]["nsec"]
+    assert LOG_SCHEMA["required"] == ["timestamp", "level", "message", "name", "file", "line"]
+
+
+def write_format1(path, telemetry, md):
+    """A recording as the writer made it before format 2: every metadata value JSON text (a string
+    JSON-encoded twice), ``/<node>/<ch>`` topics, no types record, no attachments, no log channel."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library="jitterloop")
+        meta = {k: json.dumps(v) for k, v in md.items()}
+        meta["format"] = json.dumps("jitterloop-recording/1")
+        w.add_metadata("jitterloop.run", meta)
+        chans = {}
+        for i, (node, rec) in enumerate(telemetry):
+            key = (node, rec["ch"])
+            if key not in chans:
+                sid = w.register_schema(f"jitterloop.{rec['ch']}", "jsonschema", json.dumps(channel_schema(rec["ch"])).encode())
+                chans[key] = w.register_channel(f"/{node}/{rec['ch']}", "json", sid, {"node": node, "ch": rec["ch"]})
+            t = round(rec.get("t", 0.0) * 1e9)
+            w.add_message(chans[key], t, json.dumps(rec).encode(), t, i)
+        w.finish()
+
+
+def test_format1_recordings_still_read_and_analyze(telemetry, recorded, tmp_path, capsys):
+    old = tmp_path / "old.mcap"
+    write_format1(old, telemetry, metadata(SCENARIO))
+    a, b = read_recording(old), read_recording(recorded[0])
+    assert a.metadata == dict(metadata(SCENARIO), format="jitterloop-recording/1")
+    assert a.metadata["plant"] == "first"  # no literal quotes
+    assert a.records == b.records == telemetry
+    assert "/bus/bus" in {c.topic for c in a.channels} and "/bus" in {c.topic for c in b.channels}
+    assert {(c.node, c.ch) for c in a.channels} == {(c.node, c.ch) for c in b.channels if c.ch != "log"}
+    assert main(["analyze", str(old), "--json"]) == 0
+    got_old = json.loads(capsys.readouterr().out)
+    assert main(["analyze", str(recorded[0]), "--json"]) == 0
+    got_new = json.loads(capsys.readouterr().out)
+    got_old.pop("recording"), got_new.pop("recording")
+    got_old["metadata"].pop("format"), got_new["metadata"].pop("format")
+    assert got_old == got_new
+
+
+def _rrd_chunks(path):
+    import rerun as rr
+
+    import pyarrow as pa
+
+    out: dict = {}
+    for chunk in rr.chunk.RrdReader(path).stream().collect().stream():
+        b = chunk.to_record_batch()
+        cols = {}
+        for name, col in zip(b.schema.names, b.columns):  # times as integer nanoseconds
+            if pa.types.is_duration(col.type) or pa.types.is_timestamp(col.type):
+                col = col.cast(pa.int64())
+            cols[name] = col.to_pylist()
+        rows = [dict(zip(cols, vals)) for vals in zip(*cols.values())]
+        out.setdefault((chunk.entity_path, chunk.is_static), []).extend(rows)
+    return out
+
+
+@pytest.mark.parametrize("clock", ["virtual", "wall"])
+def test_rrd_styles_timelines_and_configuration(telemetry, tmp_path, clock):
+    from rerun.components import InterpolationMode
+
+    from jitterloop.protocol.recording import PARAMETER_COLOURS, SERIES
+
+    md = dict(metadata(SCENARIO), clock=clock, speed=4.0, wall_start=1.7e9, scenario=SCENARIO.to_dict())
+    rrd = tmp_path / "s.rrd"
+    with RecordingWriter(tmp_path / "s.mcap", rrd, md) as w:
+        w.add_many(telemetry)
+    assert not w.errors
+    proc = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True, env=ENV, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    chunks = _rrd_chunks(rrd)
+
+    def rgba(hex_colour):  # Rerun packs 0xRRGGBBAA
+        return int(hex_colour[1:] + "ff", 16)
+
+    step = InterpolationMode.StepAfter.value
+    for leaf in ("r", "u", "u_applied"):
+        (style,) = chunks[(f"/loop/{leaf}", True)]
+        assert style["SeriesLines:names"] == [SERIES[leaf][0]]
+        assert style["SeriesLines:colors"] == [rgba(SERIES[leaf][1])]
+        assert style["SeriesLines:interpolation_mode"] == [step]
+    for leaf in ("y", "tau"):
+        (style,) = chunks[(f"/loop/{leaf}", True)]
+        assert style["SeriesPoints:colors"] == [rgba(SERIES[leaf][1])]
+    for i, name in enumerate(("a1", "b1", "b2")):
+        (style,) = chunks[(f"/rls/theta/{name}", True)]
+        assert style["SeriesLines:colors"] == [rgba(PARAMETER_COLOURS[i])] and style["SeriesLines:names"] == [name]
+    # the sample timeline is the sample index; the applied staircase switches at the actuation instants
+    control = [r for n, r in telemetry if r["ch"] == "control"]
+    applied = [r for n, r in telemetry if r["ch"] == "applied"]
+    rows = chunks[("/loop/u", False)]
+    assert [r["sample"] for r in rows] == [r["k"] for r in control]
+    assert [r["Scalars:scalars"][0] for r in rows] == [r["u"] for r in control]
+    rows = chunks[("/loop/u_applied", False)]
+    sim = [r["sim_time"] / 1e9 for r in rows]
+    assert sim == pytest.approx([r["t"] for r in applied], abs=1e-9)
+    if clock == "wall":
+        wall = [r["wall_time"] / 1e9 for r in rows]
+        assert wall == pytest.approx([1.7e9 + r["t"] / 4.0 for r in applied], abs=1e-6)
+    else:
+        assert "wall_time" not in rows[0]
+    assert all("sample" not in r for r in chunks[("/bus/load", False)])
+    # the run's configuration
+    (doc,) = chunks[("/run/config", True)]
+    assert json.loads(doc["TextDocument:text"][0]) == md
