@@ -497,3 +497,43 @@ def test_rrd_styles_timelines_and_configuration(telemetry, tmp_path, clock):
     # the run's configuration
     (doc,) = chunks[("/run/config", True)]
     assert json.loads(doc["TextDocument:text"][0]) == md
+
+
+def test_foxglove_layout_panels_open_the_recorded_signals(tmp_path):
+    """docs/foxglove-layout.json: every Plot path is a recorded topic's field, the Log panel reads /log."""
+    layout = json.loads((Path(__file__).parents[3] / "docs" / "foxglove-layout.json").read_text())
+    sc = Scenario("second", "rd75", 2, 0, n_samples=12)
+    path = tmp_path / "fox.mcap"
+    with RecordingWriter(path, None, metadata(sc)) as w:
+        w.add_many(InProcessRuntime(build_loop(sc)).run().telemetry)
+        w.add("controller", {"ch": "drop", "t": 1.0, "node": "controller", "reason": "stale"})
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        first = {}
+        for schema, channel, message in reader.iter_messages():
+            first.setdefault(channel.topic, (schema.name, json.loads(message.data)))
+
+    def leaves(tree):
+        return [tree] if isinstance(tree, str) else leaves(tree["first"]) + leaves(tree["second"])
+
+    panels = leaves(layout["layout"])
+    assert sorted(panels) == sorted(layout["configById"])
+    n_paths = 0
+    for pid in panels:
+        cfg = layout["configById"][pid]
+        if pid.startswith("Plot!"):
+            for p in cfg["paths"]:
+                m = re.fullmatch(r"(/[\w/]*)\.(\w+)(?:\[(\d+)\])?", p["value"])
+                assert m, p["value"]
+                topic, fld, idx = m.groups()
+                assert topic in first, (pid, topic, sorted(first))
+                value = first[topic][1][fld]
+                if idx is not None:
+                    value = value[int(idx)]
+                assert isinstance(value, (int, float)), (p["value"], value)
+                n_paths += 1
+        elif pid.startswith("RosOut!"):
+            assert first[cfg["topicToRender"]][0] == "foxglove.Log"
+        elif pid.startswith("RawMessages!"):
+            assert cfg["topicPath"] in first
+    assert n_paths >= 8
