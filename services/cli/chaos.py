@@ -14,7 +14,7 @@ from pathlib import Path
 
 from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
 
-__all__ = ["register"]
+__all__ = ["register", "SCENARIO_NAMES"]
 
 
 def _cmd_chaos(args) -> int:
@@ -50,13 +50,17 @@ def _cmd_chaos(args) -> int:
     return 0
 
 
+#: The names of :data:`jitterloop.services.studies.chaos.SCENARIOS`, for the help without importing the
+#: study (a test keeps them equal).
+SCENARIO_NAMES = ("loss", "forge", "replay", "garbage", "kill-controller", "kill-controller-no-checkpoint", "all",
+                  "forge-no-secoc", "replay-no-secoc")
+
+
 def register(subparsers) -> None:
     """Add ``chaos`` to the ``jitterloop`` parser."""
-    from jitterloop.services.studies.chaos import SCENARIOS
-
     p = subparsers.add_parser(
         "chaos", help="run the loop while injecting faults and report what was detected and what it cost",
-        description="Scenarios: " + ", ".join(SCENARIOS) + ", kill9 (processes, wall clock, SIGKILL of --service).",
+        description="Scenarios: " + ", ".join(SCENARIO_NAMES) + ", kill9 (processes, wall clock, SIGKILL of --service).",
     )
     p.add_argument("scenario", help="chaos scenario name (an unknown name lists the valid ones)")
     p.add_argument("--plant", default="first", help="plant preset (default first; kill9 uses second unless --keep-plant)")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from jitterloop.services.cli.common import CliError
 
-__all__ = ["register"]
+__all__ = ["register", "EFFECT_NAMES"]
 
 
 def _progress(total: int, desc: str, quiet: bool):
@@ -90,10 +90,15 @@ def _cmd_make_cases(args) -> int:
     return 0
 
 
+#: :data:`jitterloop.plant.effects.VOCABULARY`, for the help without importing the effects (they pull in
+#: scipy.signal; a test keeps the two equal: add a new effect's name here too).
+EFFECT_NAMES = ("none", "variable_delay", "dead_time", "saturation", "dead_zone", "backlash", "coulomb_friction",
+              "quantization", "actuator_lag", "gain_mismatch", "sensor_offset", "packet_loss", "output_saturation",
+              "static_output_nonlinearity")
+
+
 def register(subparsers) -> None:
     """Add ``diagnose`` and ``make-cases`` to the ``jitterloop`` parser."""
-    from jitterloop.plant.effects import VOCABULARY
-
     p = subparsers.add_parser(
         "diagnose",
         help="locate and name the physics a nominal model leaves out, model it, show the fit improve",
@@ -102,7 +107,7 @@ def register(subparsers) -> None:
             "time, against u, du, sign(u), |u|, the output level and velocity, the sampling grid; resid-style "
             "whiteness and independence tests), fit every candidate effect by least squares on the simulation "
             "error, choose on the held-out half with a parameter penalty, and write OUT.json. "
-            f"Effects: {', '.join(VOCABULARY)}."
+            f"Effects: {', '.join(EFFECT_NAMES)}."
         ),
         epilog=(
             "DATA: a CSV with a header row and columns t (uniform, seconds), u, y [, r], one row per sample; "

@@ -5,19 +5,30 @@ has ``register(subparsers)``, which adds its parsers with
 ``set_defaults(func=...)``; a ``func`` raises :class:`CliError` (or a
 ``ValueError``/``OSError``) for user errors, printed as one line with exit
 status 2. Only the module of the command being run is imported, so a
-service process starts in a fraction of a second; ``--help`` imports them
-all, and they import their heavy dependencies inside the command function.
+service process starts in a fraction of a second; the top-level ``--help``
+imports none of them (it lists :data:`COMMAND_HELP`, which a test keeps equal
+to what the modules register), and the modules import their heavy
+dependencies inside the command function, so ``jitterloop CMD --help`` stays
+under 0.5 s too.
+
+A closed standard output (``jitterloop analyze --json | head -1``) ends the
+command quietly with status 141 (128 + SIGPIPE, what a shell reports for a
+process killed by SIGPIPE), without a message or a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from jitterloop.services.cli.common import CliError
 
-__all__ = ["COMMANDS", "main", "build_parser", "CliError"]
+__all__ = ["COMMANDS", "COMMAND_HELP", "main", "build_parser", "CliError", "EXIT_BROKEN_PIPE"]
+
+#: Exit status when standard output is closed early (128 + SIGPIPE).
+EXIT_BROKEN_PIPE = 141
 
 _PKG = "jitterloop.services.cli."
 
@@ -41,8 +52,34 @@ COMMANDS: dict[str, str] = {
 }
 
 
-def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The ``jitterloop`` parser; with a known ``command``, only what that command needs."""
+#: Command -> its one-line help, as its module registers it (the top-level ``--help`` reads this table and
+#: imports no command module).
+COMMAND_HELP: dict[str, str] = {
+    "reproduce": "run the paper's 16 experiments over many seeds and print Tables 1-5 beside the paper's",
+    "run": "run one experiment as Zenoh services on a virtual or a wall clock, recorded",
+    "keygen": "write a fresh SecOC key and Zenoh credentials for a deployment",
+    "service": "run one service (router, sensor, bus, controller, actuator, plant, recorder, coordinator) in this process",
+    "bench": "benchmarks: medians and ratios against the in-process baseline",
+    "diagnose": "locate and name the physics a nominal model leaves out, model it, show the fit improve",
+    "make-cases": "write seeded concealed-effect data sets (data.csv, model.toml, truth.json per case)",
+    "sweep": "ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants",
+    "report": "write RUN_DIR/report.md: Tables 1-5 beside the paper, figures 3-12, ISE box plots",
+    "view": "open a Rerun recording (.rrd) in the Rerun viewer",
+    "analyze": "ISE, parameters and their convergence from one MCAP recording",
+    "export-can": "write a recording's CAN frames to a candump .log, Vector .asc/.blf or .csv file",
+    "sensitivity": "Tables 1-2 with one choice the paper leaves open changed at a time (delay, reference, RLS start, "
+                   "P0, forgetting, saturation, noise)",
+    "chaos": "run the loop while injecting faults and report what was detected and what it cost",
+}
+
+
+def build_parser(command: str | None = None, *, summary: bool = False) -> argparse.ArgumentParser:
+    """The ``jitterloop`` parser; with a known ``command``, only what that command needs.
+
+    With ``summary`` (and no known ``command``) the commands are listed from
+    :data:`COMMAND_HELP` without importing their modules: enough for the
+    top-level ``--help`` and for an unknown command's error.
+    """
     from jitterloop import __version__
 
     parser = argparse.ArgumentParser(
@@ -55,19 +92,40 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"jitterloop {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    if summary and command not in COMMANDS:
+        for name in COMMANDS:
+            sub.add_parser(name, help=COMMAND_HELP[name], add_help=False)
+        return parser
     modules = [COMMANDS[command]] if command in COMMANDS else list(dict.fromkeys(COMMANDS.values()))
     for module_name in modules:
         importlib.import_module(_PKG + module_name).register(sub)
     return parser
 
 
+def _quiet_broken_pipe() -> int:
+    """Standard output was closed by its reader: no message, and no second error when Python flushes it."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return EXIT_BROKEN_PIPE
+
+
 def main(argv=None) -> int:
     """Entry point of the ``jitterloop`` console script; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
     command = next((a for a in argv if not a.startswith("-")), None)
-    args = build_parser(command).parse_args(argv)
     try:
-        return args.func(args)
+        args = build_parser(command, summary=True).parse_args(argv)
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+    try:
+        status = args.func(args)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handler, not at interpreter exit
+        return status
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
     except (CliError, ValueError, OSError) as exc:
         print(f"jitterloop {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -24,8 +24,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-from jitterloop.analysis.recording import analyze_recording
-
 from jitterloop.services.cli.common import CliError
 
 __all__ = ["register", "rerun_executable", "has_display", "analyze_text"]
@@ -106,6 +104,8 @@ def _cmd_analyze(args) -> int:
     path = Path(args.recording)
     if not path.is_file():
         raise CliError(f"no recording {path}")
+    from jitterloop.analysis.recording import analyze_recording
+
     result = analyze_recording(path)
     for w in result.warnings:
         print(f"jitterloop analyze: warning: {w}", file=sys.stderr)
@@ -132,7 +132,7 @@ def register(subparsers) -> None:
         "analyze", help="ISE, parameters and their convergence from one MCAP recording",
         description="Read REC.mcap (a truncated file is read up to its last complete chunk, with a warning) "
                     "and report the sampled and continuous ISE, the final parameter estimates and, per "
-                    "parameter, the sample from which it stays within 5 %% + 0.005 of its final value.",
+                    "parameter, the sample from which it stays within 5 % + 0.005 of its final value.",
     )
     p.add_argument("recording", metavar="REC.mcap", help="the .mcap file")
     p.add_argument("--json", action="store_true", help="print one JSON object")

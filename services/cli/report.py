@@ -10,22 +10,27 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from jitterloop.analysis.report import load_runs, read_report_json, write_report
-from jitterloop.analysis.runlog import RunLog
+from typing import TYPE_CHECKING
 
 from jitterloop.services.cli.common import CliError
-from jitterloop.services.loop.scenario import Scenario
-from jitterloop.services.studies.experiment import run_inproc
+
+if TYPE_CHECKING:
+    from jitterloop.analysis.runlog import RunLog
 
 __all__ = ["rerun_row", "register"]
 
 
 def rerun_row(row: dict) -> RunLog:
     """Re-run one report.json row (plant, delay, model, seed) in process."""
+    from jitterloop.services.loop.scenario import Scenario
+    from jitterloop.services.studies.experiment import run_inproc
+
     return run_inproc(Scenario(row["plant"], row["delay"], int(row["model"]), int(row["seed"])))
 
 
 def _cmd_report(args) -> int:
+    from jitterloop.analysis.report import load_runs, read_report_json, write_report
+
     run_dir = Path(args.run_dir)
     if not (run_dir / "report.json").is_file():
         raise CliError(f"{run_dir / 'report.json'} does not exist: run 'jitterloop reproduce --out {run_dir}' first")

@@ -5,7 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
-__all__ = ["register"]
+__all__ = ["register", "SERVICE_NAMES"]
+
+#: :data:`jitterloop.services.deploy.service_config.SERVICES`, for the parser without importing the deployment
+#: (a test keeps them equal).
+SERVICE_NAMES = ("sensor", "bus", "controller", "actuator", "plant", "recorder", "coordinator", "router")
 
 
 def _cmd_service(args) -> int:
@@ -18,8 +22,6 @@ def _cmd_service(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``jitterloop service``."""
-    from jitterloop.services.deploy.service_config import SERVICES
-
     p = subparsers.add_parser(
         "service",
         help="run one service (router, sensor, bus, controller, actuator, plant, recorder, coordinator) in this process",
@@ -29,6 +31,6 @@ def register(subparsers) -> None:
             "coordinator ends the campaign; the coordinator runs the file's [run] scenarios."
         ),
     )
-    p.add_argument("name", choices=SERVICES, help="which service")
+    p.add_argument("name", choices=SERVICE_NAMES, help="which service")
     p.add_argument("--config", required=True, type=Path, help="service configuration file (TOML)")
     p.set_defaults(func=_cmd_service)

@@ -10,18 +10,7 @@ import argparse
 import time
 from pathlib import Path
 
-from jitterloop.analysis.sweep import (
-    DEFAULT_BOUNDS,
-    format_sweep,
-    plot_sweep,
-    run_sweep,
-    summarize_sweep,
-    sweep_points,
-    write_sweep_json,
-)
-
 from jitterloop.services.cli.common import CliError, default_out, fresh_dir
-from jitterloop.services.studies.sweep import run_point
 
 __all__ = ["parse_bounds", "register"]
 
@@ -65,6 +54,23 @@ def _csv(kind):
 
 
 def _cmd_sweep(args) -> int:
+    from jitterloop.analysis.sweep import (
+        DEFAULT_BOUNDS,
+        format_sweep,
+        plot_sweep,
+        run_sweep,
+        summarize_sweep,
+        sweep_points,
+        write_sweep_json,
+    )
+    from jitterloop.services.studies.sweep import run_point
+
+    if args.bounds is None:
+        args.bounds = DEFAULT_BOUNDS
+    if args.jobs is not None and args.jobs < 1:
+        raise CliError(f"--jobs: expected a positive number of processes, got {args.jobs}")
+    if args.periods < 0:
+        raise CliError(f"--periods: expected 0 or more, got {args.periods}")
     for p in args.plants:
         if p not in ("first", "second"):
             raise CliError(f"--plants: unknown plant {p!r}; valid plants: first, second")
@@ -108,7 +114,7 @@ def register(subparsers) -> None:
     p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
     p.add_argument("--models", type=_csv(int), default=(1, 2), help="comma-separated (default 1,2)")
     p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
-    p.add_argument("--bounds", type=parse_bounds, default=DEFAULT_BOUNDS,
+    p.add_argument("--bounds", type=parse_bounds, default=None,
                    help="delay bounds as fractions of h: START:STOP:STEP or a list (default 0:1:0.1)")
     p.add_argument("--periods", type=int, default=7,
                    help="number of sampling periods across the rule-of-thumb interval (default 7; 0: no period sweep)")

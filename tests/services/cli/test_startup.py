@@ -1,0 +1,88 @@
+"""The command line starts fast: ``--help`` imports none of the heavy libraries; a closed pipe is quiet."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from jitterloop.services.cli.main import COMMAND_HELP, COMMANDS, EXIT_BROKEN_PIPE, build_parser
+
+#: What a command's parser must not import (each costs 0.2-1 s at start-up): they load inside the command.
+HEAVY = ("scipy", "matplotlib", "rerun", "zenoh", "mcap", "cantools", "can", "pyarrow", "control", "tqdm")
+
+PROBE = """
+import sys, json
+from jitterloop.services.cli.main import build_parser
+build_parser({command!r}, summary=True).format_help()
+if {command!r}:
+    for a in build_parser({command!r})._actions:
+        if hasattr(a, "choices") and isinstance(a.choices, dict):
+            for p in a.choices.values():
+                p.format_help()
+print(json.dumps(sorted({{m.split(".")[0] for m in sys.modules}})))
+"""
+
+
+@pytest.mark.parametrize("command", [None, *COMMANDS])
+def test_help_imports_no_heavy_library(command):
+    out = subprocess.run([sys.executable, "-c", PROBE.format(command=command)], capture_output=True, text=True,
+                         check=True).stdout
+    loaded = set(json.loads(out))
+    assert not loaded & set(HEAVY), f"jitterloop {command or ''} --help imports {sorted(loaded & set(HEAVY))}"
+
+
+def test_top_level_help_lists_what_the_modules_register():
+    for name, module in COMMANDS.items():
+        parser = argparse.ArgumentParser(prog="jitterloop")
+        sub = parser.add_subparsers(dest="command")
+        importlib.import_module("jitterloop.services.cli." + module).register(sub)
+        (action,) = [a for a in sub._choices_actions if a.dest == name]
+        assert action.help == COMMAND_HELP[name], name
+    assert list(COMMAND_HELP) == list(COMMANDS)
+
+
+def test_name_tables_kept_for_the_help_match_their_sources():
+    from jitterloop.plant.effects import VOCABULARY
+    from jitterloop.services.cli.chaos import SCENARIO_NAMES
+    from jitterloop.services.cli.diagnose import EFFECT_NAMES
+    from jitterloop.services.cli.service import SERVICE_NAMES
+    from jitterloop.services.deploy.service_config import SERVICES
+    from jitterloop.services.studies.chaos import SCENARIOS
+
+    assert SCENARIO_NAMES == tuple(SCENARIOS)
+    assert EFFECT_NAMES == tuple(VOCABULARY), "a new effect: add its name to services/cli/diagnose.py EFFECT_NAMES"
+    assert SERVICE_NAMES == tuple(SERVICES)
+
+
+def test_help_is_fast():
+    """Wall time of ``jitterloop --help`` and ``jitterloop run --help`` (the budget is 0.5 s on an idle
+    machine; the bound here is loose for a shared CI machine, the import test above is the strict one)."""
+    for argv in (["--help"], ["run", "--help"], ["analyze", "--help"]):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "jitterloop.services.cli", *argv], capture_output=True, check=True)
+        assert time.perf_counter() - t0 < 3.0, argv
+
+
+def test_closed_pipe_exits_quietly(tmp_path):
+    """``jitterloop analyze --json REC | head -c 0``: the reader has gone; no message, status 141."""
+    from jitterloop.services.loop.scenario import Scenario, build_loop
+    from jitterloop.services.runtime.inproc import InProcessRuntime
+    from jitterloop.services.runtime.recording import RecordingWriter
+
+    sc = Scenario("second", "rd75", 1, 0, n_samples=30)
+    rec = tmp_path / "r.mcap"
+    with RecordingWriter(rec, None, {"h": sc.period, "plant": "second", "order": 2}) as w:
+        w.add_many(InProcessRuntime(build_loop(sc)).run().telemetry)
+    for argv in (["analyze", "--json", str(rec)], ["analyze", str(rec)]):
+        proc = subprocess.Popen([sys.executable, "-m", "jitterloop.services.cli", *argv], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE)
+        proc.stdout.close()  # before the command has written anything: its first write finds no reader
+        err = proc.stderr.read().decode()
+        assert proc.wait(timeout=60) == EXIT_BROKEN_PIPE, err
+        assert err == "", err
