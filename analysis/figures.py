@@ -1,4 +1,13 @@
-"""PNG figures: the paper's figures 3-12 and the Monte Carlo ISE box plots.
+"""Figures (PNG, PDF or SVG): the paper's figures 3-12 and the Monte Carlo ISE box plots.
+
+The format follows the file's suffix (:data:`FIGURE_FORMATS`); SVG keeps its
+text as text (``svg.fonttype = none``: searchable, editable). Series names and
+colours come from :data:`jitterloop.protocol.recording.SERIES` and
+:data:`~jitterloop.protocol.recording.PARAMETER_COLOURS`, which the Rerun
+view of a recording uses too. Every figure names its axes with their units
+(``y`` and ``u`` are the paper's normalised, dimensionless signals: unit 1)
+and has a legend wherever a colour means something; :data:`BOXPLOT_CAPTION`
+says what a box, its whiskers and its points are.
 
 All figures are drawn from :class:`RunLog` objects (and report.json rows for
 the box plots), never from live sessions, on bare
@@ -40,8 +49,12 @@ from jitterloop.analysis.convergence import theory_params
 from jitterloop.analysis.paper import DELAYS
 from jitterloop.analysis.performance import trajectory
 from jitterloop.analysis.runlog import RunLog
+from jitterloop.protocol.recording import PARAMETER_COLOURS, SERIES
 
 __all__ = [
+    "FIGURE_FORMATS",
+    "BOXPLOT_CAPTION",
+    "MODEL_COLOURS",
     "PAPER_FIGURES",
     "delay_figure",
     "signals_figure",
@@ -65,11 +78,28 @@ PAPER_FIGURES: dict[int, tuple[str, tuple[str, str, int], str]] = {
 }
 
 
+#: File formats a figure can be written in (by the path's suffix).
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+#: Colour of each model's boxes and curves (box plots, sweep).
+MODEL_COLOURS = {1: "tab:red", 2: "tab:blue"}
+
+#: What the box plots draw, for their captions.
+BOXPLOT_CAPTION = ("Box: interquartile range (25th to 75th percentile) over seeds, line: median; whiskers: the "
+                   "furthest seeds within 1.5 times the interquartile range of the box; circles: seeds beyond them. "
+                   "Red: model 1 (ignores the delay), blue: model 2 (fractional dead time). Diverged runs are left "
+                   "out and counted under their label.")
+
+
 def _save(fig: Figure, path) -> Path:
     path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"figure {path}: expected a suffix .{', .'.join(FIGURE_FORMATS)}, got {path.suffix or 'none'!r}")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with matplotlib.rc_context({"svg.fonttype": "none", "pdf.fonttype": 42}):
+        fig.savefig(path, dpi=100, format=fmt)
     return path
 
 
@@ -83,12 +113,12 @@ def delay_figure(log: RunLog, path, title: str = "") -> Path:
     ax.plot(log.k[ok], frac, "o", color="tab:blue", ms=3)
     ax.axhline(1.0, color="k", lw=0.8, ls="--")
     ax.set_xlabel("sample k")
-    ax.set_ylabel("tau_k / h")
+    ax.set_ylabel("delay tau_k / h (fraction of the period)")
     ax.set_ylim(0, 1.05)
     ax.set_title(title or "sampling-to-actuation delay")
     hx.hist(frac, bins=np.linspace(0, 1, 21), color="tab:orange", edgecolor="k")
-    hx.set_xlabel("tau / h")
-    hx.set_ylabel("count")
+    hx.set_xlabel("delay tau / h")
+    hx.set_ylabel("samples per bin of 0.05 h")
     hx.set_title(f"mean {frac.mean():.2f} h, {np.mean(frac > 0.5):.0%} above h/2")
     for a in (ax, hx):
         a.grid(True, alpha=0.3)
@@ -100,15 +130,15 @@ def signals_figure(log: RunLog, plant: LtiPlant, path, title: str = "", points_p
     tr = trajectory(log, plant, None, points_per_period)
     fig = Figure(figsize=(9, 5.5))
     ay, au = fig.subplots(2, 1, sharex=True)
-    ay.step(log.t, log.r, where="post", color="k", lw=1, label="r")
-    ay.plot(tr.t, tr.y, color="tab:blue", lw=1.2, label="y(t)")
-    ay.plot(log.t, log.y, ".", color="tab:cyan", ms=4, label="y(kh)")
-    ay.set_ylabel("r, y")
+    ay.step(log.t, log.r, where="post", color=SERIES["r"][1], lw=1, label=SERIES["r"][0])
+    ay.plot(tr.t, tr.y, color=SERIES["y_continuous"][1], lw=1.2, label=SERIES["y_continuous"][0])
+    ay.plot(log.t, log.y, ".", color=SERIES["y"][1], ms=4, label=SERIES["y"][0])
+    ay.set_ylabel("r, y (1)")
     ay.set_title(title)
     ay.legend(loc="upper right", fontsize=8)
-    au.plot(tr.t, tr.u, color="tab:red", lw=1.2, label="u(t) applied")
-    au.plot(log.t, log.u, ".", color="tab:orange", ms=4, label="u(k) sent")
-    au.set_ylabel("u")
+    au.plot(tr.t, tr.u, color=SERIES["u_applied"][1], lw=1.2, label=SERIES["u_applied"][0])
+    au.plot(log.t, log.u, ".", color=SERIES["u"][1], ms=4, label=SERIES["u"][0])
+    au.set_ylabel("u (1)")
     au.set_xlabel("t (s)")
     au.legend(loc="upper right", fontsize=8)
     for a in (ay, au):
@@ -120,14 +150,15 @@ def parameters_figure(log: RunLog, path, title: str = "", theory: dict | None = 
     """The RLS estimate per sample, one line per parameter, theory dashed."""
     fig = Figure(figsize=(9, 4))
     ax = fig.subplots()
-    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     for j, name in enumerate(log.names):
-        c = colours[j % len(colours)]
+        c = PARAMETER_COLOURS[j % len(PARAMETER_COLOURS)]
         ax.plot(log.t, log.theta[:, j], color=c, lw=1.4, label=name)
         if theory and name in theory:
             ax.axhline(theory[name], color=c, lw=0.9, ls="--")
+    if theory:
+        ax.plot([], [], color="0.4", lw=0.9, ls="--", label="theory (dashed)")
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("estimate")
+    ax.set_ylabel("RLS estimate (1)")
     ax.set_title(title + (" (dashed: theory)" if theory else ""))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8, ncol=len(log.names))
@@ -138,8 +169,12 @@ def ise_boxplots(runs, path, key: str = "ise") -> Path:
     """Box plots of the ISE over seeds per scenario (plant panel, delay x model boxes).
 
     Diverged runs (``None``) are left out of the boxes and counted under
-    each label; a panel spanning more than two decades uses a log axis.
+    each label; a panel spanning more than two decades uses a log axis. The
+    legend names the models' colours (:data:`MODEL_COLOURS`); the caption to
+    print beside it is :data:`BOXPLOT_CAPTION`.
     """
+    from matplotlib.patches import Patch
+
     plants = [p for p in ("first", "second") if any(r["plant"] == p for r in runs)]
     fig = Figure(figsize=(7 * len(plants), 4.2))
     axes = fig.subplots(1, len(plants), squeeze=False)
@@ -154,7 +189,7 @@ def ise_boxplots(runs, path, key: str = "ise") -> Path:
                 data.append(vals if vals else [np.nan])
                 div = len(rs) - len(vals)
                 labels.append(f"{d}\nM{m}" + (f"\n{div}/{len(rs)} div." if div else ""))
-                colours.append("tab:red" if m == 1 else "tab:blue")
+                colours.append(MODEL_COLOURS[m])
         bp = ax.boxplot(data, patch_artist=True, widths=0.6)
         for patch, c in zip(bp["boxes"], colours):
             patch.set_facecolor(c)
@@ -164,10 +199,17 @@ def ise_boxplots(runs, path, key: str = "ise") -> Path:
         if finite.size and finite.min() > 0 and finite.max() / finite.min() > 100:
             ax.set_yscale("log")
         n = max(len([r for r in runs if r["plant"] == plant and r["delay"] == "ref" and r["model"] == 1]), 1)
-        ax.set_title(f"{plant} order: {key} over {n} seeds")
-        ax.set_ylabel(key)
+        ax.set_title(f"{plant} order: {_ISE_NAMES.get(key, key)} over {n} seeds")
+        ax.set_ylabel(_ISE_LABELS.get(key, key))
+        ax.set_xlabel("delay profile, model")
         ax.grid(True, axis="y", alpha=0.3)
+        ax.legend(handles=[Patch(facecolor=MODEL_COLOURS[m], alpha=0.5, label=f"model {m}") for m in (1, 2)],
+                  loc="upper left", fontsize=8)
     return _save(fig, path)
+
+
+_ISE_NAMES = {"ise": "sampled ISE", "ise_continuous": "continuous ISE"}
+_ISE_LABELS = {"ise": "sampled ISE, h sum e(kh)^2 (s)", "ise_continuous": "continuous ISE, integral of e(t)^2 dt (s)"}
 
 
 def _theory(plant: str, delay: str, model: int) -> dict:
@@ -175,19 +217,21 @@ def _theory(plant: str, delay: str, model: int) -> dict:
     return theory_params(p.plant, p.h, model, delay_profile(delay, p.h, p.ref_delay))
 
 
-def paper_figures(logs: dict, out_dir, seed: int) -> dict[int, Path]:
+def paper_figures(logs: dict, out_dir, seed: int, fmt: str = "png") -> dict[int, Path]:
     """Write figures 3-12 for one seed; ``logs`` maps ``(plant, delay, model, seed)`` to RunLog.
 
-    Returns the path of each figure written, by number (a figure whose run is
-    missing from ``logs`` is skipped).
+    ``fmt`` is one of :data:`FIGURE_FORMATS`. Returns the path of each figure
+    written, by number (a figure whose run is missing from ``logs`` is skipped).
     """
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"figure format: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
     out_dir = Path(out_dir)
     written = {}
     for num, (kind, (plant, delay, model), caption) in PAPER_FIGURES.items():
         log = logs.get((plant, delay, model, seed))
         if log is None:
             continue
-        path = out_dir / f"fig{num:02d}.png"
+        path = out_dir / f"fig{num:02d}.{fmt}"
         title = f"Fig. {num}. {caption} (seed {seed})"
         if kind == "delay":
             written[num] = delay_figure(log, path, title)

@@ -37,7 +37,7 @@ from jitterloop.plant.delays import delay_profile
 from jitterloop.plant.lti import preset
 
 from jitterloop.analysis.convergence import convergence, convergence_spread, theory_params
-from jitterloop.analysis.figures import PAPER_FIGURES, ise_boxplots, paper_figures
+from jitterloop.analysis.figures import BOXPLOT_CAPTION, PAPER_FIGURES, ise_boxplots, paper_figures
 from jitterloop.analysis.metrics import run_metrics
 from jitterloop.analysis.paper import DELAYS
 from jitterloop.analysis.performance import performance
@@ -205,7 +205,7 @@ def performance_table(logs: dict) -> str:
 def convergence_table(logs: dict) -> str:
     """Per scenario and parameter: final estimate over seeds, theory, error, when it settles."""
     rows = [[
-        "plant", "delay", "model", "param", "final median [min, max]", "theory", "error rms",
+        "plant", "delay", "model", "param", "final: median [min, max] over seeds", "theory", "error rms",
         "k stays near final (median, max)", "k stays near theory (median)", "ends near theory",
     ]]
     for (plant, delay, model), ls in _scenarios(logs):
@@ -214,15 +214,18 @@ def convergence_table(logs: dict) -> str:
         for s in convergence_spread([convergence(log, th) for log in ls]):
             rows.append([
                 plant, delay, str(model), s.name,
-                f"{s.final_median:.3f} [{s.final_min:.3f}, {s.final_max:.3f}]", f"{s.theory:.3f}",
-                f"{s.error_rms:.3f}", f"{s.k_final_median:.0f}, {s.k_final_max:.0f}",
+                # one seed: its value (a range over one run says nothing)
+                f"{s.final_median:.3f}" + (f" [{s.final_min:.3f}, {s.final_max:.3f}]" if s.n > 1 else " (1 seed)"),
+                f"{s.theory:.3f}",
+                f"{s.error_rms:.3f}", f"{s.k_final_median:.0f}, {s.k_final_max:.0f}" if s.n > 1 else f"{s.k_final_median:.0f}",
                 _fmt(s.k_theory_median), f"{s.theory_reached}/{s.n}",
             ])
     return _md_table(rows)
 
 
-def write_report(run_dir, logs: dict, figure_seed: int | None = None, provenance: str = "") -> Report:
-    """Write ``RUN_DIR/report.md``, ``RUN_DIR/figures/*.png``; return what was written.
+def write_report(run_dir, logs: dict, figure_seed: int | None = None, provenance: str = "",
+                 fmt: str = "png") -> Report:
+    """Write ``RUN_DIR/report.md``, ``RUN_DIR/figures/*.FMT``; return what was written.
 
     Parameters
     ----------
@@ -235,6 +238,9 @@ def write_report(run_dir, logs: dict, figure_seed: int | None = None, provenance
         Seed of figures 3-12 (default: the smallest seed in ``logs``).
     provenance : str
         One line on where ``logs`` came from, printed in the report.
+    fmt : str
+        Figure format: ``png`` (default), ``pdf`` or ``svg``
+        (:data:`jitterloop.analysis.figures.FIGURE_FORMATS`).
     """
     run_dir = Path(run_dir)
     report = read_report_json(run_dir)
@@ -244,8 +250,9 @@ def write_report(run_dir, logs: dict, figure_seed: int | None = None, provenance
     if figure_seed is None:
         figure_seed = min((k[3] for k in logs), default=0)
     mismatches = check_runs(logs, rows)
-    figures = paper_figures(logs, fig_dir, figure_seed)
-    boxes = (ise_boxplots(rows, fig_dir / "box_ise.png", "ise"), ise_boxplots(rows, fig_dir / "box_ise_continuous.png", "ise_continuous"))
+    figures = paper_figures(logs, fig_dir, figure_seed, fmt)
+    boxes = (ise_boxplots(rows, fig_dir / f"box_ise.{fmt}", "ise"),
+             ise_boxplots(rows, fig_dir / f"box_ise_continuous.{fmt}", "ise_continuous"))
     seeds = sorted({int(r["seed"]) for r in rows})
     cfg = report.get("config", {})
     checked = sum(1 for r in rows if run_key(r) in logs)
@@ -276,6 +283,8 @@ def write_report(run_dir, logs: dict, figure_seed: int | None = None, provenance
         f"![sampled ISE box plots](figures/{boxes[0].name})",
         "",
         f"![continuous ISE box plots](figures/{boxes[1].name})",
+        "",
+        f"*{BOXPLOT_CAPTION}*",
         "",
         f"## Figures 3-12 (seed {figure_seed})",
         "",

@@ -54,6 +54,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+import matplotlib
 from matplotlib.figure import Figure
 
 from jitterloop.plant.lti import preset
@@ -62,6 +63,7 @@ from jitterloop.analysis.metrics import run_metrics
 from jitterloop.plant.paper import FIRST_ORDER_DESIGN, HALF_PERIOD, N_SAMPLES, SECOND_ORDER_DESIGN
 
 __all__ = [
+    "SWEEP_CAPTION",
     "DEFAULT_BOUNDS",
     "RISE_TIME",
     "OMEGA",
@@ -332,12 +334,19 @@ def format_sweep(cells) -> str:
     return "\n\n".join(out)
 
 
+#: The sweep figure's caption (drawn under it, too): what its lines and its shaded band are.
+SWEEP_CAPTION = ("Line and dots: median sampled ISE over seeds; shaded band: interquartile range (25th to 75th "
+                 "percentile) over seeds; red x on the top edge: the median run diverged. Red: model 1, blue: model 2.")
+
+
 def plot_sweep(cells, path) -> Path:
-    """PNG: ISE median and interquartile band against the delay bound and against ``h``.
+    """ISE median and interquartile band against the delay bound and against ``h`` (PNG, PDF or SVG by suffix).
 
     The ISE axis is logarithmic when a panel spans more than a factor 20.
     A cell whose median diverged is drawn as a red ``x`` on the top edge.
-    Drawn on a bare :class:`~matplotlib.figure.Figure` (no pyplot state).
+    The band is defined in the legend and in :data:`SWEEP_CAPTION`, which is
+    printed under the panels. Drawn on a bare
+    :class:`~matplotlib.figure.Figure` (no pyplot state).
     """
     by_bound, by_h = _split(cells)
     plants = sorted({c.plant for c in cells})
@@ -360,7 +369,8 @@ def plot_sweep(cells, path) -> Path:
                 ok = np.isfinite(med)
                 ax.plot(x[ok], med[ok], "o-", color=colour, label=f"model {model}")
                 band = ok & np.isfinite(q3)
-                ax.fill_between(x[band], q1[band], q3[band], color=colour, alpha=0.2)
+                ax.fill_between(x[band], q1[band], q3[band], color=colour, alpha=0.2,
+                                label=f"model {model}: interquartile range over seeds")
                 if (~ok).any():
                     ax.plot(x[~ok], np.full((~ok).sum(), 1.0), "x", color="red", ms=10, mew=2,
                             transform=ax.get_xaxis_transform(), clip_on=False, label=f"model {model} diverged")
@@ -368,13 +378,18 @@ def plot_sweep(cells, path) -> Path:
             if finite.size and finite.min() > 0 and finite.max() / finite.min() > 20:
                 ax.set_yscale("log")  # only when the curves span more than a decade or so
             ax.set_xlabel(xlabel)
-            ax.set_ylabel("ISE (sampled)")
+            ax.set_ylabel("sampled ISE, h sum e(kh)^2 (s)")
             ax.set_title(f"{plant} order")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.text(0.01, 0.01, SWEEP_CAPTION, fontsize=8, wrap=True, va="bottom")
     path = Path(path)
-    fig.savefig(path, dpi=100)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in ("png", "pdf", "svg"):
+        raise ValueError(f"figure {path}: expected a suffix .png, .pdf or .svg, got {path.suffix or 'none'!r}")
+    with matplotlib.rc_context({"svg.fonttype": "none", "pdf.fonttype": 42}):
+        fig.savefig(path, dpi=100, format=fmt)
     return path
 
 

@@ -134,6 +134,18 @@ def topic_for(node: str, ch: str) -> str:
     ``/plant/init``). Readers take the node and the channel from the channel's
     metadata, so recordings with the older ``/<node>/<ch>`` topics read the same.
 
+    Parameters
+    ----------
+    node : str
+        The node that wrote the channel.
+    ch : str
+        The channel name.
+
+    Returns
+    -------
+    str
+        The topic.
+
     Examples
     --------
     >>> topic_for("controller", "control"), topic_for("bus", "bus"), topic_for("bus", "bus_error")

@@ -7,12 +7,13 @@ recording; rows without one (older report.json files) are re-run in process
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
 from typing import TYPE_CHECKING
 
-from jitterloop.services.cli.common import CliError
+from jitterloop.services.cli.common import CliError, positive_int
 
 if TYPE_CHECKING:
     from jitterloop.analysis.runlog import RunLog
@@ -40,8 +41,14 @@ def _cmd_report(args) -> int:
         seeds = sorted({int(r["seed"]) for r in read_report_json(run_dir)["runs"]})
         seed = args.seed if args.seed is not None else (seeds[0] if seeds else 0)
         select = lambda row: int(row["seed"]) == seed  # noqa: E731
+    n_rows = len(read_report_json(run_dir)["runs"])
+    print(f"jitterloop report: reading {'the figure seed of ' if select else ''}{n_rows} runs' recordings ...",
+          file=sys.stderr, flush=True)
     logs = load_runs(run_dir, rerun_row, select=select, jobs=args.jobs or 1)
-    rep = write_report(run_dir, logs, figure_seed=args.seed, provenance=f"{len(logs)} runs read from their recordings")
+    print(f"jitterloop report: {len(logs)} runs read in {time.perf_counter() - t0:.1f} s; writing tables and "
+          f"{args.format.upper()} figures ...", file=sys.stderr, flush=True)
+    rep = write_report(run_dir, logs, figure_seed=args.seed, provenance=f"{len(logs)} runs read from their recordings",
+                       fmt=args.format)
     print(f"{rep.markdown}: {rep.n_runs} runs, {len(rep.figures)} figures under {run_dir / 'figures'} "
           f"in {time.perf_counter() - t0:.1f} s")
     if rep.mismatches:
@@ -64,5 +71,6 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=None, help="seed of figures 3-12 (default: the smallest)")
     p.add_argument("--figures-only", action="store_true",
                    help="load only the figures' seed (the step-response and convergence tables then cover that seed)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes for re-runs of rows without a recording (default 1)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes for re-runs of rows without a recording (default 1)")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")
     p.set_defaults(func=_cmd_report)

@@ -1,16 +1,69 @@
-"""``jitterloop run``: one experiment as Zenoh services on a virtual or a wall clock, recorded."""
+"""``jitterloop run``: one experiment as Zenoh services on a virtual or a wall clock, recorded.
+
+Every argument is checked before a service starts (a bad ``--bitrate`` is an
+argparse error, exit status 2). Progress goes to stderr; stdout gets a short
+summary, or with ``--json`` the JSON object also written to ``OUT/run.json``.
+"""
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
-from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+from jitterloop.services.cli.common import (
+    CliError,
+    default_out,
+    fresh_dir,
+    human_number,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 
 from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
 from jitterloop.plant.paper import N_SAMPLES
 
-__all__ = ["register"]
+__all__ = ["register", "BITRATES", "summary_text"]
+
+#: :data:`jitterloop.protocol.bit_timing.VALID_BITRATES` (bit/s), without importing the protocol package at
+#: start-up (a test keeps them equal).
+BITRATES = (125_000, 250_000, 500_000, 1_000_000)
+
+
+def _progress(text: str) -> None:
+    print(f"jitterloop run: {text}", file=sys.stderr, flush=True)
+
+
+def summary_text(summary: dict) -> str:
+    """The run's summary for people (the JSON keeps every digit)."""
+    lines = [f"recording  {summary['recording']}"]
+    if "loops" in summary:
+        for loop, s in summary["loops"].items():
+            lines.append(f"{loop}: {s['plant']} order  ISE {human_number(s['ise'])}  diverged {'yes' if s['diverged'] else 'no'}"
+                         f"  MAC delay mean {human_number(s['mac_delay_mean_ms'], 3)} ms, max "
+                         f"{human_number(s['mac_delay_max_ms'], 3)} ms")
+            lines.append("    params " + "  ".join(f"{k} {human_number(v)}" for k, v in s["params"].items()))
+        bus = summary.get("bus") or {}
+        if bus:
+            lines.append("bus        " + "  ".join(f"{k} {human_number(v)}" for k, v in bus.items()))
+        return "\n".join(lines)
+    lines.append(f"ISE        {human_number(summary['ise'])} (sampled), {human_number(summary['ise_continuous'])} "
+                 f"(continuous)   diverged {'yes' if summary['diverged'] else 'no'}")
+    lines.append("params     " + "  ".join(f"{k} {human_number(v)}" for k, v in summary["params"].items()))
+    timing = summary.get("timing")
+    if isinstance(timing, dict):
+        for k, v in timing.items():
+            lines.append(f"timing     {k}: " + (", ".join(f"{a} {human_number(b, 3)}" for a, b in v.items())
+                                                if isinstance(v, dict) else human_number(v, 3)))
+    lines.append(f"wall time  {summary['wall_s']:.1f} s")
+    return "\n".join(lines)
+
+
+def _emit(args, summary: dict) -> None:
+    import json
+
+    print(json.dumps(summary, indent=1) if args.json else summary_text(summary))
 
 
 def _cmd_run(args) -> int:
@@ -23,8 +76,10 @@ def _cmd_run(args) -> int:
     from jitterloop.services.loop.scenario import Scenario
     from jitterloop.services.deploy.launcher import run_stacks
 
-    if not args.speed > 0:
-        raise CliError(f"--speed: expected a number > 0, got {args.speed}")
+    if args.delay == "file" and not args.delay_file:
+        raise CliError("--delay file needs --delay-file CSV")
+    if args.delay_file and not Path(args.delay_file).is_file():
+        raise CliError(f"--delay-file: no file {args.delay_file}")
     if args.shared_bus:
         return _run_shared_bus(args)
     scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
@@ -33,9 +88,15 @@ def _cmd_run(args) -> int:
     out = fresh_dir(args.out or default_out("run"))
     sim = scenario.n_samples * scenario.period
     if args.clock == "wall":
-        print(f"wall clock at {args.speed:g}x: {sim:.1f} s of plant time in about {sim / args.speed:.1f} s", flush=True)
+        _progress(f"wall clock at {args.speed:g}x: {sim:.1f} s of plant time in about {sim / args.speed:.1f} s")
+    from jitterloop.services.deploy.launcher import CHILD_SERVICES
+
+    _progress(f"starting {len(CHILD_SERVICES)} service processes ({', '.join(CHILD_SERVICES)}) and a router; "
+              f"{scenario.n_samples} samples of the {scenario.plant}-order loop, {args.clock} clock")
     t0 = time.perf_counter()
-    done = run_stacks([scenario], out / "recordings", out / "services", jobs=1, clock=args.clock, speed=args.speed)
+    done = run_stacks([scenario], out / "recordings", out / "services", jobs=1, clock=args.clock, speed=args.speed,
+                      on_run=lambda i, sc, rec: _progress(f"run recorded in {time.perf_counter() - t0:.1f} s: "
+                                                          f"{rec.get('mcap')}; analysing"))
     mcap = Path(done[0][2]["mcap"])
     log = runlogs(read_recording(mcap))
     m = run_metrics(log, scenario.preset)
@@ -44,7 +105,7 @@ def _cmd_run(args) -> int:
     if args.clock == "wall":
         summary["timing"] = wall_clock_timing(mcap, args.speed)
     (out / "run.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps(summary, indent=1))
+    _emit(args, summary)
     return 0
 
 
@@ -69,6 +130,7 @@ def _run_shared_bus(args) -> int:
     for sc in loops:
         sc.profile()
     out = fresh_dir(args.out or default_out("run"))
+    _progress(f"both loops and background traffic on one bus, in process ({args.samples} samples each)")
     (out / "recordings").mkdir(parents=True)
     meta = recording_metadata(loops[0], 0, "virtual", 1.0)
     meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order,
@@ -84,10 +146,12 @@ def _run_shared_bus(args) -> int:
         mac = log.tau - injected[: log.tau.size]
         summary["loops"][sc.loop] = {
             "plant": sc.plant, "ise": m.ise, "diverged": m.diverged, "params": m.params,
-            "mac_delay_mean_ms": float(np.nanmean(mac) * 1e3), "mac_delay_max_ms": float(np.nanmax(mac) * 1e3),
+            # to the nanosecond (the bus's resolution): no -1.6e-12 ms residue of a zero delay
+            "mac_delay_mean_ms": round(float(np.nanmean(mac) * 1e3), 6) + 0.0,
+            "mac_delay_max_ms": round(float(np.nanmax(mac) * 1e3), 6) + 0.0,
         }
     (out / "run.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps(summary, indent=1))
+    _emit(args, summary)
     return 0
 
 
@@ -108,13 +172,16 @@ def register(subparsers) -> None:
                    help="delay profile (default ref): " + profiles_help())
     p.add_argument("--delay-file", default=None, help="CSV with a 'tau' column (seconds) for --delay file")
     p.add_argument("--model", type=int, choices=(1, 2), default=1, help="1: ignores the delay; 2: fractional dead-time")
-    p.add_argument("--seed", type=int, default=0, help="seed of the delay sequence (default 0)")
-    p.add_argument("--samples", type=int, default=N_SAMPLES, help=f"number of samples (default {N_SAMPLES})")
-    p.add_argument("--bitrate", type=int, default=500_000, help="CAN bitrate: 125000, 250000, 500000 or 1000000")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the delay sequence (default 0)")
+    p.add_argument("--samples", type=positive_int, default=N_SAMPLES, help=f"number of samples (default {N_SAMPLES})")
+    p.add_argument("--bitrate", type=int, default=500_000, choices=BITRATES, metavar="BITS",
+                   help="CAN bitrate: 125000, 250000, 500000 (default) or 1000000")
     p.add_argument("--clock", choices=("virtual", "wall"), default="virtual", help="virtual (default) or wall")
-    p.add_argument("--speed", type=float, default=1.0, help="wall clock: simulated seconds per wall second (default 1)")
+    p.add_argument("--speed", type=positive_float, default=1.0,
+                   help="wall clock: simulated seconds per wall second (default 1)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/run-TIMESTAMP)")
     p.add_argument("--shared-bus", action="store_true",
                    help="the first- and second-order loops on one bus with background traffic (in process), "
                         "both recorded in one file")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON (as OUT/run.json) instead of text")
     p.set_defaults(func=_cmd_run)

@@ -94,9 +94,9 @@ def _cmd_sweep(args) -> int:
         "elapsed_s": elapsed, "runtime": "inproc",
     }
     write_sweep_json(results, cells, out / "sweep.json", config)
-    plot_sweep(cells, out / "sweep.png")
+    figure = plot_sweep(cells, out / f"sweep.{args.format}")
     print(format_sweep(cells))
-    print(f"\n{len(points)} runs in {elapsed:.1f} s; {out / 'sweep.json'}, {out / 'sweep.png'}")
+    print(f"\n{len(points)} runs in {elapsed:.1f} s; {out / 'sweep.json'}, {figure}")
     return 0
 
 
@@ -108,7 +108,7 @@ def register(subparsers) -> None:
         description=(
             "Run the paper's loop with a uniform delay ref + U(0, b h) for each bound b at the paper's h, "
             "and across the rule-of-thumb interval of h at one bound, for every plant, model and seed; "
-            "print the ISE table, write OUT/sweep.json and OUT/sweep.png."
+            "print the ISE table, write OUT/sweep.json and OUT/sweep.png (or .pdf, .svg: --format)."
         ),
     )
     p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
@@ -125,4 +125,5 @@ def register(subparsers) -> None:
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/sweep-TIMESTAMP); must be new or empty")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")
     p.set_defaults(func=_cmd_sweep)

@@ -73,3 +73,78 @@ def test_boxplots_over_seeds(tmp_path):
     ]
     img = assert_shows_data(ise_boxplots(runs, tmp_path / "b.png"))
     assert _coloured(img, (0.58, 0.74, 0.86), tol=0.1) > 200  # the half-transparent blue boxes
+
+
+# -- formats, legends, units (issue 14) --------------------------------------------------------------
+
+import re  # noqa: E402
+import xml.etree.ElementTree as ET  # noqa: E402
+
+from jitterloop.analysis.figures import BOXPLOT_CAPTION, FIGURE_FORMATS, MODEL_COLOURS  # noqa: E402
+from jitterloop.protocol.recording import PARAMETER_COLOURS, SERIES  # noqa: E402
+
+MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "pdf": b"%PDF-", "svg": b"<?xml"}
+
+
+def svg_texts(path):
+    """Every text of an SVG written with svg.fonttype none (an independent reading: the XML itself)."""
+    root = ET.parse(path).getroot()
+    return [("".join(e.itertext())).strip() for e in root.iter() if e.tag.endswith("text")]
+
+
+def svg_colours(path):
+    return set(re.findall(r"#[0-9a-f]{6}", path.read_text()))
+
+
+def box_runs():
+    rng = np.random.default_rng(1)
+    return [{"plant": "second", "delay": d, "model": m, "seed": s, "ise": float(rng.uniform(5, 50)),
+             "ise_continuous": float(rng.uniform(5, 50))}
+            for d in ("ref", "rd75") for m in (1, 2) for s in range(4)]
+
+
+@pytest.mark.parametrize("fmt", FIGURE_FORMATS)
+def test_every_figure_writes_every_format(logs, tmp_path, fmt):
+    log = logs[("second", "gam", 1, 0)]
+    paths = [signals_figure(log, preset("second").plant, tmp_path / f"s.{fmt}"),
+             delay_figure(log, tmp_path / f"d.{fmt}"), parameters_figure(log, tmp_path / f"p.{fmt}"),
+             ise_boxplots(box_runs(), tmp_path / f"b.{fmt}")]
+    for p in paths:
+        assert p.read_bytes().startswith(MAGIC[fmt]), p
+    assert {p.suffix for p in paper_figures(logs, tmp_path / "paper", seed=0, fmt=fmt).values()} == {f".{fmt}"}
+
+
+def test_unknown_figure_format_is_refused(logs, tmp_path):
+    with pytest.raises(ValueError, match="expected a suffix .png, .pdf, .svg"):
+        delay_figure(logs[("second", "gam", 1, 0)], tmp_path / "d.jpg")
+    with pytest.raises(ValueError, match="figure format"):
+        paper_figures(logs, tmp_path, seed=0, fmt="gif")
+
+
+def test_boxplot_legend_names_the_models_and_its_axis_has_units(tmp_path):
+    texts = svg_texts(ise_boxplots(box_runs(), tmp_path / "b.svg"))
+    assert "model 1" in texts and "model 2" in texts
+    assert any("(s)" in t and "ISE" in t for t in texts)
+    assert "ise" not in texts  # no bare key as the axis label
+    assert "interquartile" in BOXPLOT_CAPTION and "whiskers" in BOXPLOT_CAPTION
+    colours = svg_colours(tmp_path / "b.svg")
+    from matplotlib.colors import to_hex
+
+    assert {to_hex(MODEL_COLOURS[1]), to_hex(MODEL_COLOURS[2])} <= colours
+
+
+def test_signal_and_parameter_figures_use_the_recording_s_series_names_and_colours(logs, tmp_path):
+    log = logs[("second", "gam", 1, 0)]
+    s = signals_figure(log, preset("second").plant, tmp_path / "s.svg")
+    texts, colours = svg_texts(s), svg_colours(s)
+    for key in ("r", "y", "y_continuous", "u", "u_applied"):
+        name, colour = SERIES[key]
+        assert name in texts, name
+        assert colour in colours, (key, colour)
+    assert "t (s)" in texts and "u (1)" in texts and "r, y (1)" in texts
+    p = parameters_figure(log, tmp_path / "p.svg", theory={"a1": -1.7})
+    texts, colours = svg_texts(p), svg_colours(p)
+    assert set(log.names) <= set(texts) and "theory (dashed)" in texts
+    assert set(PARAMETER_COLOURS[: len(log.names)]) <= colours
+    d = delay_figure(log, tmp_path / "d.svg")
+    assert any("fraction of the period" in t for t in svg_texts(d))

@@ -85,6 +85,15 @@ def test_parallel_equals_serial_and_tables(tmp_path):
     assert c.n == 2 and c.ise_median == pytest.approx(np.median(vals)) and c.ise_min == vals[0]
     text = format_sweep(cells)
     assert "100 %" in text
+    svg = plot_sweep(cells, tmp_path / "s.svg")  # the shaded band is defined in the legend and the caption
+    import xml.etree.ElementTree as ET
+
+    from jitterloop.analysis.sweep import SWEEP_CAPTION
+
+    texts = ["".join(e.itertext()).strip() for e in ET.parse(svg).getroot().iter() if e.tag.endswith("text")]
+    assert "model 2: interquartile range over seeds" in texts
+    assert "shaded band: interquartile range" in SWEEP_CAPTION and any("shaded band" in t for t in texts)
+    assert plot_sweep(cells, tmp_path / "s.pdf").read_bytes().startswith(b"%PDF-")
     png = plot_sweep(cells, tmp_path / "s.png")
     img = imread(png)
     q = (img[..., :3].reshape(-1, 3) * 255).round().astype(np.int64)

@@ -58,6 +58,33 @@ def test_name_tables_kept_for_the_help_match_their_sources():
     assert SCENARIO_NAMES == tuple(SCENARIOS)
     assert EFFECT_NAMES == tuple(VOCABULARY), "a new effect: add its name to services/cli/diagnose.py EFFECT_NAMES"
     assert SERVICE_NAMES == tuple(SERVICES)
+    from jitterloop.protocol.bit_timing import VALID_BITRATES
+    from jitterloop.services.cli.run import BITRATES
+
+    assert BITRATES == VALID_BITRATES
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "--bitrate", "123"], "argument --bitrate: invalid choice: 123"),
+    (["run", "--samples", "0"], "argument --samples: expected an integer > 0"),
+    (["run", "--speed", "-1"], "argument --speed: expected a finite number > 0"),
+    (["run", "--seed", "-3"], "argument --seed: expected an integer >= 0"),
+    (["run", "--delay", "nosuch"], "argument --delay: invalid choice"),
+    (["run", "--delay", "file"], "--delay file needs --delay-file"),
+    (["sweep", "--jobs", "0", "--seeds", "1"], "--jobs: expected a positive number"),
+    (["export-can", "x.mcap", "y.txt"], "expected a file ending .log"),
+])
+def test_bad_arguments_fail_before_anything_starts(tmp_path, argv, message):
+    """One line of error, exit status 2, and nothing created (no service started, no output folder)."""
+    out = tmp_path / "out"
+    extra = ["--out", str(out)] if argv[0] in ("run", "sweep") else []
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", *argv, *extra], capture_output=True,
+                          text=True, cwd=tmp_path, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
+    assert time.perf_counter() - t0 < 20
 
 
 def test_help_is_fast():

@@ -310,6 +310,11 @@ def test_run_shared_bus_cli_records_both_loops(tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "run.json").read_text())
     assert set(summary["loops"]) == {"l1", "l2"}
+    assert "jitterloop run: both loops" in r.stderr  # progress on stderr, a summary for people on stdout
+    assert r.stdout.startswith("recording ") and "l2: second order  ISE " in r.stdout
+    assert "e-1" not in r.stdout  # no 1e-12 residues of a zero delay
+    for loop in summary["loops"].values():
+        assert loop["mac_delay_mean_ms"] == round(loop["mac_delay_mean_ms"], 6)
     rec = read_recording(out / "recordings" / "shared-bus.mcap")
     nodes = {n for n, _ in rec.records}
     assert {"l1_controller", "l2_controller", "l1_actuator", "l2_actuator", "bus"} <= nodes
