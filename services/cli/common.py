@@ -38,6 +38,17 @@ def _number(kind, test, what):
         return value
 
     parse.__name__ = what  # argparse names the type in its messages
+    parse.__doc__ = f"""An argparse type: the text as {what}, else an ``ArgumentTypeError`` saying what arrived.
+
+    Parameters
+    ----------
+    text : str
+        The argument as given.
+
+    Returns
+    -------
+    {kind.__name__}
+    """
     return parse
 
 

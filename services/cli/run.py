@@ -31,6 +31,19 @@ __all__ = ["register", "BITRATES", "summary_text"]
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 
 
+def _nonnegative_float(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
 def _progress(text: str) -> None:
     print(f"jitterloop run: {text}", file=sys.stderr, flush=True)
 
@@ -56,6 +69,10 @@ def summary_text(summary: dict) -> str:
         for k, v in timing.items():
             lines.append(f"timing     {k}: " + (", ".join(f"{a} {human_number(b, 3)}" for a, b in v.items())
                                                 if isinstance(v, dict) else human_number(v, 3)))
+    can = summary.get("can")
+    if can:
+        lines.append(f"CAN        {can['mirrored']} frames mirrored ({can['mirror_failed']} refused), "
+                     f"{can['external_frames']} external frames on the bus")
     lines.append(f"wall time  {summary['wall_s']:.1f} s")
     return "\n".join(lines)
 
@@ -80,6 +97,11 @@ def _cmd_run(args) -> int:
         raise CliError("--delay file needs --delay-file CSV")
     if args.delay_file and not Path(args.delay_file).is_file():
         raise CliError(f"--delay-file: no file {args.delay_file}")
+    if args.can_mirror or args.can_input:
+        if args.shared_bus or args.clock != "virtual":
+            raise CliError("--can-mirror/--can-input run one loop in process on the virtual clock "
+                           "(drop --shared-bus and --clock wall)")
+        return _run_bridged(args)
     if args.shared_bus:
         return _run_shared_bus(args)
     scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
@@ -104,6 +126,60 @@ def _cmd_run(args) -> int:
                "params": m.params, "wall_s": time.perf_counter() - t0}
     if args.clock == "wall":
         summary["timing"] = wall_clock_timing(mcap, args.speed)
+    (out / "run.json").write_text(json.dumps(summary, indent=1))
+    _emit(args, summary)
+    return 0
+
+
+def _run_bridged(args) -> int:
+    """One loop in process with the python-can bridge: mirror onto, and/or frames from, an interface."""
+    import json
+
+    from jitterloop.analysis.metrics import run_metrics
+    from jitterloop.analysis.runlog import runlog_from_telemetry
+
+    from jitterloop.services.deploy.service import recording_metadata
+    from jitterloop.services.loop.gateway import build_loop_with_gateway
+    from jitterloop.services.loop.scenario import Scenario
+    from jitterloop.services.runtime.can_bridge import CanMirror, open_bus, parse_interface, read_frames
+    from jitterloop.services.runtime.inproc import InProcessRuntime
+    from jitterloop.services.runtime.recording import RecordingWriter
+
+    for spec in filter(None, (args.can_mirror, args.can_input)):
+        parse_interface(spec)  # a bad name fails here, before any interface opens
+    scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
+                        delay_file=args.delay_file, bitrate=args.bitrate)
+    scenario.profile()
+    out = fresh_dir(args.out or default_out("run"))
+    schedule = []
+    if args.can_input:
+        with open_bus(args.can_input) as bus:
+            _progress(f"reading frames from {args.can_input}: waiting up to {args.can_wait:g} s for the first, "
+                      f"then until it is quiet for {args.can_listen:g} s")
+            schedule = read_frames(bus, idle=args.can_listen, offset=args.can_offset, first_wait=args.can_wait)
+        _progress(f"{len(schedule)} external frames go onto the emulated bus from t = {args.can_offset:g} s")
+    (out / "recordings").mkdir(parents=True)
+    mcap = out / "recordings" / "run.mcap"
+    meta = recording_metadata(scenario, 0, "virtual", 1.0)
+    meta.update(can_mirror=args.can_mirror, can_input=args.can_input, external_frames=len(schedule))
+    t0 = time.perf_counter()
+    mirror_bus = open_bus(args.can_mirror) if args.can_mirror else None
+    try:
+        with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
+            sink = CanMirror(mirror_bus, then=writer.add) if mirror_bus is not None else writer.add
+            _progress(f"running {scenario.n_samples} samples in process"
+                      + (f", mirroring the bus onto {args.can_mirror}" if mirror_bus is not None else ""))
+            rt = InProcessRuntime(build_loop_with_gateway(scenario, schedule, accept=()), on_telemetry=sink).run()
+    finally:
+        if mirror_bus is not None:
+            mirror_bus.shutdown()
+    log = runlog_from_telemetry(rt.telemetry, h=scenario.period)
+    m = run_metrics(log, scenario.preset)
+    summary = {"recording": str(mcap), "ise": m.ise, "ise_continuous": m.ise_continuous, "diverged": m.diverged,
+               "params": m.params, "wall_s": time.perf_counter() - t0,
+               "can": {"mirrored": sink.sent if mirror_bus is not None else 0,
+                       "mirror_failed": sink.failed if mirror_bus is not None else 0,
+                       "external_frames": len(schedule)}}
     (out / "run.json").write_text(json.dumps(summary, indent=1))
     _emit(args, summary)
     return 0
@@ -183,5 +259,17 @@ def register(subparsers) -> None:
     p.add_argument("--shared-bus", action="store_true",
                    help="the first- and second-order loops on one bus with background traffic (in process), "
                         "both recorded in one file")
+    p.add_argument("--can-mirror", default=None, metavar="IFACE:CHANNEL",
+                   help="send every frame the bus delivers on a python-can interface (virtual:NAME, "
+                        "udp_multicast:GROUP, socketcan:vcan0, ...); runs the loop in process, virtual clock")
+    p.add_argument("--can-input", default=None, metavar="IFACE:CHANNEL",
+                   help="first read the frames that arrive on a python-can interface, then put them on the emulated "
+                        "bus from --can-offset on, with their spacing (in process, virtual clock)")
+    p.add_argument("--can-listen", type=positive_float, default=0.5,
+                   help="--can-input: stop reading when the interface is quiet this long (s, default 0.5)")
+    p.add_argument("--can-wait", type=positive_float, default=10.0,
+                   help="--can-input: how long to wait for the first frame (s, default 10)")
+    p.add_argument("--can-offset", type=_nonnegative_float, default=0.0,
+                   help="--can-input: simulated time of the first external frame (s, default 0)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (as OUT/run.json) instead of text")
     p.set_defaults(func=_cmd_run)
