@@ -37,8 +37,18 @@ def rerun_executable() -> str:
     found = shutil.which("rerun")
     if found is None:
         raise CliError("the rerun executable was not found next to Python nor on PATH: "
-                       "install rerun-sdk 0.41 (pip install 'rerun-sdk>=0.41,<0.42')")
+                       f"install it: pip install '{_rerun_requirement()}'")
     return found
+
+
+def _rerun_requirement() -> str:
+    """The viewer to install elsewhere: the version that wrote the file (a viewer reads its own minor's files)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"rerun-sdk=={version('rerun-sdk')}"
+    except PackageNotFoundError:
+        return "rerun-sdk>=0.41,<0.47"
 
 
 def has_display(environ=None) -> bool:
@@ -60,7 +70,7 @@ def _cmd_view(args) -> int:
     if not has_display():
         print(
             f"jitterloop view: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the viewer cannot open.\n"
-            f"  - on a machine with a display: pip install 'rerun-sdk>=0.41,<0.42' and run: rerun {path.name}\n"
+            f"  - on a machine with a display: pip install '{_rerun_requirement()}' and run: rerun {path.name}\n"
             f"  - or serve it to a browser from here: {rerun} {path} --web-viewer  (then open the address it prints)\n"
             f"  - or see the contents here: jitterloop view --print {path}",
             file=sys.stderr,
