@@ -10,7 +10,10 @@ from the fault-free run) is printed and written to ``OUT/chaos-SCENARIO.json``.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
+
+from jitterloop.services.cli.common import nonnegative_int, positive_float, positive_int
 
 from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
 
@@ -21,6 +24,8 @@ def _cmd_chaos(args) -> int:
     from jitterloop.services.studies.chaos import SCENARIOS, chaos_plan, run_chaos, run_kill9, kill9_report
     from jitterloop.services.loop.scenario import Scenario
 
+    if args.scenario != "kill9" and args.scenario not in SCENARIOS:
+        chaos_plan(args.scenario)  # raises, listing the valid names, before anything is created
     scenario = Scenario(args.plant, args.delay, args.model, args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -35,6 +40,8 @@ def _cmd_chaos(args) -> int:
             raise ValueError(f"{work} exists: choose another --out (nothing was overwritten)")
         scenario = replace(scenario, plant="second" if args.plant == "first" and not args.keep_plant else args.plant,
                            n_samples=args.samples)
+        print(f"jitterloop chaos: kill9: {scenario.n_samples} samples on a wall clock at {args.speed:g}x, SIGKILL of "
+              f"{args.service} after {args.kill_after:g} s ...", file=sys.stderr, flush=True)
         res = run_kill9(scenario, args.service, args.kill_after, work, speed=args.speed)
         report = kill9_report(scenario, res)
         text = "\n".join(f"  {k}: {v}" for k, v in report.items())
@@ -42,6 +49,8 @@ def _cmd_chaos(args) -> int:
     else:
         if args.scenario not in SCENARIOS:
             chaos_plan(args.scenario)  # raises, listing the valid names
+        print(f"jitterloop chaos: {args.scenario}: running the fault-free and the faulty loop ...", file=sys.stderr,
+              flush=True)
         rep = run_chaos(args.scenario, scenario)
         report = rep.to_json()
         print(rep.text())
@@ -63,16 +72,17 @@ def register(subparsers) -> None:
         description="Scenarios: " + ", ".join(SCENARIO_NAMES) + ", kill9 (processes, wall clock, SIGKILL of --service).",
     )
     p.add_argument("scenario", help="chaos scenario name (an unknown name lists the valid ones)")
-    p.add_argument("--plant", default="first", help="plant preset (default first; kill9 uses second unless --keep-plant)")
+    p.add_argument("--plant", default="first", choices=("first", "second"), help="plant preset (default first; kill9 uses second unless --keep-plant)")
     p.add_argument("--keep-plant", action="store_true", help="kill9: keep --plant")
     p.add_argument("--delay", default="ref", choices=tuple(DELAY_PROFILES), metavar="PROFILE",
                    help="delay profile (default ref): " + profiles_help())
     p.add_argument("--model", type=int, default=2, choices=(1, 2))
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the delay sequence (default 0)")
     p.add_argument("--out", default="runs/chaos", help="folder for the report (default runs/chaos)")
-    p.add_argument("--service", default="controller", help="kill9: which service to kill (default controller)")
-    p.add_argument("--kill-after", type=float, default=11.0,
+    p.add_argument("--service", default="controller",
+                   choices=("sensor", "bus", "controller", "actuator", "plant", "recorder"), help="kill9: which service to kill (default controller)")
+    p.add_argument("--kill-after", type=positive_float, default=11.0,
                    help="kill9: wall seconds after the start (default 11: sample 33 of the second-order plant, just after a reference step)")
-    p.add_argument("--samples", type=int, default=60, help="kill9: samples in the run (default 60)")
-    p.add_argument("--speed", type=float, default=1.0, help="kill9: wall-clock speed (default 1)")
+    p.add_argument("--samples", type=positive_int, default=60, help="kill9: samples in the run (default 60)")
+    p.add_argument("--speed", type=positive_float, default=1.0, help="kill9: wall-clock speed (default 1)")
     p.set_defaults(func=_cmd_chaos)

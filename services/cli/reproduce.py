@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
-from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir, positive_int
 
 __all__ = ["register"]
 
@@ -27,6 +28,7 @@ def _cmd_reproduce(args) -> int:
     print(report["summary_text"])
     print(f"\n{len(report['runs'])} runs ({args.transport}) in {t_runs:.1f} s; report: {out / 'report.json'}")
     if not args.no_report and not args.no_record:
+        print("jitterloop reproduce: writing report.md and its figures (seed 0) ...", file=sys.stderr, flush=True)
         logs = load_runs(out, select=lambda row: int(row["seed"]) == 0)
         rep = write_report(out, logs, figure_seed=0, provenance=f"{len(logs)} runs (seed 0) read from their recordings")
         print(f"Markdown report: {rep.markdown} ({len(rep.figures)} figures) in {time.perf_counter() - t0 - t_runs:.1f} s")
@@ -45,7 +47,7 @@ def register(subparsers) -> None:
             "and write OUT/report.md with figures 3-12 and box plots."
         ),
     )
-    p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
+    p.add_argument("--seeds", type=positive_int, default=20, help="number of seeds, 0..N-1 (default 20)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/reproduce-TIMESTAMP); must be new or empty")
     p.add_argument(
         "--transport", choices=("zenoh", "inproc"), default="zenoh",
@@ -56,6 +58,6 @@ def register(subparsers) -> None:
     p.add_argument("--rrd-all", action="store_true",
                    help="inproc only: a Rerun .rrd for every run (default: for seed 0; every run has its MCAP)")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown report and figures at the end")
-    p.add_argument("--jobs", type=int, default=None, help="parallel workers or service stacks (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="parallel workers or service stacks (default: one per core)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_reproduce)

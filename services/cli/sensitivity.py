@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir, positive_int
 
 __all__ = ["register"]
 
@@ -54,11 +54,11 @@ def register(subparsers) -> None:
             "and OUT/sensitivity.md."
         ),
     )
-    p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
+    p.add_argument("--seeds", type=positive_int, default=20, help="number of seeds, 0..N-1 (default 20)")
     p.add_argument("--out", type=Path, default=None,
                    help="output folder (default runs/sensitivity-TIMESTAMP); must be new or empty")
     p.add_argument("--variants", default=None,
                    help="comma-separated variant names (default: all; the baseline is always run)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: up to 2)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: up to 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sensitivity)

@@ -10,7 +10,7 @@ import argparse
 import time
 from pathlib import Path
 
-from jitterloop.services.cli.common import CliError, default_out, fresh_dir
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir, positive_int
 
 __all__ = ["parse_bounds", "register"]
 
@@ -113,7 +113,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
     p.add_argument("--models", type=_csv(int), default=(1, 2), help="comma-separated (default 1,2)")
-    p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
+    p.add_argument("--seeds", type=positive_int, default=20, help="number of seeds, 0..N-1 (default 20)")
     p.add_argument("--bounds", type=parse_bounds, default=None,
                    help="delay bounds as fractions of h: START:STOP:STEP or a list (default 0:1:0.1)")
     p.add_argument("--periods", type=int, default=7,
@@ -122,7 +122,7 @@ def register(subparsers) -> None:
     p.add_argument("--basis", choices=("design", "plant"), default="design",
                    help="rule of thumb on the closed-loop design (default; gives the paper's h as the upper limit) "
                         "or on the open-loop plant")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/sweep-TIMESTAMP); must be new or empty")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")

@@ -62,6 +62,16 @@ def test_name_tables_kept_for_the_help_match_their_sources():
     from jitterloop.services.cli.run import BITRATES
 
     assert BITRATES == VALID_BITRATES
+    import argparse as _argparse
+
+    from jitterloop.services.cli import chaos as cli_chaos
+    from jitterloop.services.deploy.launcher import CHILD_SERVICES
+
+    parser = _argparse.ArgumentParser()
+    cli_chaos.register(parser.add_subparsers())
+    sub = next(a for a in parser._actions if isinstance(a, _argparse._SubParsersAction)).choices["chaos"]
+    (service,) = [a for a in sub._actions if a.dest == "service"]
+    assert tuple(service.choices) == CHILD_SERVICES
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -71,13 +81,17 @@ def test_name_tables_kept_for_the_help_match_their_sources():
     (["run", "--seed", "-3"], "argument --seed: expected an integer >= 0"),
     (["run", "--delay", "nosuch"], "argument --delay: invalid choice"),
     (["run", "--delay", "file"], "--delay file needs --delay-file"),
-    (["sweep", "--jobs", "0", "--seeds", "1"], "--jobs: expected a positive number"),
+    (["sweep", "--jobs", "0", "--seeds", "1"], "argument --jobs: expected an integer > 0"),
+    (["reproduce", "--seeds", "0"], "argument --seeds: expected an integer > 0"),
+    (["chaos", "nosuch"], "nosuch"),
+    (["chaos", "kill9", "--service", "router"], "argument --service: invalid choice"),
+    (["chaos", "kill9", "--speed", "0"], "argument --speed: expected a finite number > 0"),
     (["export-can", "x.mcap", "y.txt"], "expected a file ending .log"),
 ])
 def test_bad_arguments_fail_before_anything_starts(tmp_path, argv, message):
     """One line of error, exit status 2, and nothing created (no service started, no output folder)."""
     out = tmp_path / "out"
-    extra = ["--out", str(out)] if argv[0] in ("run", "sweep") else []
+    extra = ["--out", str(out)] if argv[0] in ("run", "sweep", "reproduce", "chaos") else []
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "jitterloop.services.cli", *argv, *extra], capture_output=True,
                           text=True, cwd=tmp_path, timeout=60)
