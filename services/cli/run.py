@@ -120,6 +120,10 @@ def _cmd_run(args) -> int:
                       on_run=lambda i, sc, rec: _progress(f"run recorded in {time.perf_counter() - t0:.1f} s: "
                                                           f"{rec.get('mcap')}; analysing"))
     mcap = Path(done[0][2]["mcap"])
+    from jitterloop.services.runtime.recording import add_service_logs
+
+    stack_logs = sorted((out / "services").glob("*.log"))
+    add_service_logs(mcap, {p.stem.split("-", 1)[-1]: p for p in stack_logs})  # s<pid>x0-<service>.log
     log = runlogs(read_recording(mcap))
     m = run_metrics(log, scenario.preset)
     summary = {"recording": str(mcap), "ise": m.ise, "ise_continuous": m.ise_continuous, "diverged": m.diverged,

@@ -537,3 +537,27 @@ def test_foxglove_layout_panels_open_the_recorded_signals(tmp_path):
         elif pid.startswith("RawMessages!"):
             assert cfg["topicPath"] in first
     assert n_paths >= 8
+
+
+def test_service_logs_go_into_a_closed_recording(telemetry, tmp_path):
+    from jitterloop.services.runtime.recording import add_service_logs
+
+    path = tmp_path / "svc.mcap"
+    with RecordingWriter(path, None, metadata(SCENARIO)) as w:
+        w.add_many(telemetry)
+    before = read_recording(path)
+    (tmp_path / "bus.log").write_text("bus: serving\n\nwarning: late frame\n")
+    (tmp_path / "plant.log").write_text("Traceback (most recent call last):\n")
+    assert add_service_logs(path, {"bus": tmp_path / "bus.log", "plant": tmp_path / "plant.log",
+                                   "gone": tmp_path / "gone.log"}) == 3
+    after = read_recording(path)
+    assert after.ok and after.records == before.records and after.metadata == before.metadata
+    assert after.attachments["logs/bus.log"] == b"bus: serving\n\nwarning: late frame\n"
+    assert set(after.attachments) == set(before.attachments) | {"logs/bus.log", "logs/plant.log"}
+    end = max(round(r["t"] * 1e9) for _, r in telemetry if "t" in r)
+    assert [(l["name"], l["level"], l["message"]) for l in after.logs] == [
+        ("bus", 2, "bus: serving"), ("bus", 3, "warning: late frame"), ("plant", 4, "Traceback (most recent call last):")]
+    assert all(l["timestamp"]["sec"] * 10**9 + l["timestamp"]["nsec"] == end for l in after.logs)
+    with open(path, "rb") as f:  # mcap's own reader, CRCs checked, agrees
+        assert sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages()) == len(telemetry) + 3
+    assert not list(tmp_path.glob("*.tmp"))
