@@ -97,11 +97,16 @@ def _cmd_run(args) -> int:
         raise CliError("--delay file needs --delay-file CSV")
     if args.delay_file and not Path(args.delay_file).is_file():
         raise CliError(f"--delay-file: no file {args.delay_file}")
-    if args.can_mirror or args.can_input:
+    if args.can_input:
         if args.shared_bus or args.clock != "virtual":
-            raise CliError("--can-mirror/--can-input run one loop in process on the virtual clock "
-                           "(drop --shared-bus and --clock wall)")
+            raise CliError("--can-input runs one loop in process on the virtual clock (drop --shared-bus and --clock wall)")
         return _run_bridged(args)
+    if args.can_mirror:
+        if args.shared_bus:
+            raise CliError("--can-mirror: not with --shared-bus")
+        from jitterloop.services.runtime.can_bridge import parse_interface
+
+        parse_interface(args.can_mirror)  # a bad name fails here, before any service starts
     if args.shared_bus:
         return _run_shared_bus(args)
     scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
@@ -117,7 +122,7 @@ def _cmd_run(args) -> int:
               f"{scenario.n_samples} samples of the {scenario.plant}-order loop, {args.clock} clock")
     t0 = time.perf_counter()
     done = run_stacks([scenario], out / "recordings", out / "services", jobs=1, clock=args.clock, speed=args.speed,
-                      on_run=lambda i, sc, rec: _progress(f"run recorded in {time.perf_counter() - t0:.1f} s: "
+                      can_mirror=args.can_mirror, on_run=lambda i, sc, rec: _progress(f"run recorded in {time.perf_counter() - t0:.1f} s: "
                                                           f"{rec.get('mcap')}; analysing"))
     mcap = Path(done[0][2]["mcap"])
     from jitterloop.services.runtime.recording import add_service_logs
@@ -130,6 +135,9 @@ def _cmd_run(args) -> int:
                "params": m.params, "wall_s": time.perf_counter() - t0}
     if args.clock == "wall":
         summary["timing"] = wall_clock_timing(mcap, args.speed)
+    if args.can_mirror:  # the recorder's count (cumulative over its runs: one run here)
+        summary["can"] = {"mirrored": done[0][2].get("mirrored", 0), "mirror_failed": done[0][2].get("mirror_failed", 0),
+                          "external_frames": 0}
     (out / "run.json").write_text(json.dumps(summary, indent=1))
     _emit(args, summary)
     return 0
@@ -264,8 +272,9 @@ def register(subparsers) -> None:
                    help="the first- and second-order loops on one bus with background traffic (in process), "
                         "both recorded in one file")
     p.add_argument("--can-mirror", default=None, metavar="IFACE:CHANNEL",
-                   help="send every frame the bus delivers on a python-can interface (virtual:NAME, "
-                        "udp_multicast:GROUP, socketcan:vcan0, ...); runs the loop in process, virtual clock")
+                   help="send every frame the bus delivers on a python-can interface (udp_multicast:GROUP, "
+                        "socketcan:vcan0, ...): the recorder service does it as it records, on either clock; with "
+                        "--can-input the loop runs in process and mirrors from there (virtual:NAME works then too)")
     p.add_argument("--can-input", default=None, metavar="IFACE:CHANNEL",
                    help="first read the frames that arrive on a python-can interface, then put them on the emulated "
                         "bus from --can-offset on, with their spacing (in process, virtual clock)")

@@ -12,6 +12,7 @@ share the scenarios so both cores work.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -35,7 +36,8 @@ __all__ = ["CHILD_SERVICES", "StackResult", "write_service_config", "run_stack",
 CHILD_SERVICES = NODE_NAMES + ("recorder",)
 
 
-def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, credentials: Path | None = None) -> Path:
+def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, credentials: Path | None = None,
+                         can_mirror: str | None = None) -> Path:
     """The configuration file the child services read.
 
     With ``credentials`` every child logs in to the router under its own name
@@ -48,6 +50,8 @@ def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, cred
     # absolute paths: a relative one in a config file is read relative to the file's own folder
     text = (f'prefix = "{prefix}"\n\n[zenoh]\nmode = "client"\nconnect = ["{endpoint}"]\nlistener = "coordinator"\n\n'
             f'[recorder]\nout = "{Path(out).resolve().as_posix()}"\n')
+    if can_mirror:  # the recorder sends every delivered frame on this python-can interface
+        text += f"can_mirror = {json.dumps(str(can_mirror))}\n"
     if credentials is not None:
         text += f'\n[security]\ncredentials = "{Path(credentials).resolve().as_posix()}"\n'
     path.write_text(text)
@@ -81,14 +85,14 @@ def _spawn(name: str, config: Path, log: Path) -> subprocess.Popen:
 
 
 def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtual", speed: float = 1.0,
-              on_run=None) -> StackResult:
+              on_run=None, can_mirror: str | None = None) -> StackResult:
     """Run ``scenarios`` (a list of ``(index, Scenario)``) on one stack of processes."""
     workdir.mkdir(parents=True, exist_ok=True)
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     prefix = f"jitterloop/{tag}"
     users = write_credentials(workdir / f"users-{tag}.txt", CHILD_SERVICES + ("coordinator",))
-    config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users)
+    config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users, can_mirror)
     keys = LoopKeys(prefix)
     logs = [workdir / f"{tag}-{name}.log" for name in CHILD_SERVICES]
     procs: list[subprocess.Popen] = []
@@ -129,7 +133,7 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
 
 
 def run_stacks(scenarios, out: Path, workdir: Path, jobs: int = 2, clock: str = "virtual", speed: float = 1.0,
-               on_run=None) -> list:
+               on_run=None, can_mirror: str | None = None) -> list:
     """Share ``scenarios`` over ``jobs`` stacks run in parallel; returns
     ``(index, scenario, recorder report)`` in scenario order."""
     items = list(enumerate(scenarios))
@@ -146,7 +150,8 @@ def run_stacks(scenarios, out: Path, workdir: Path, jobs: int = 2, clock: str = 
 
     def work(j):
         try:
-            results[j] = run_stack(shares[j], out, workdir, f"s{os.getpid()}x{j}", clock, speed, safe_on_run)
+            results[j] = run_stack(shares[j], out, workdir, f"s{os.getpid()}x{j}", clock, speed, safe_on_run,
+                                   can_mirror)
         except BaseException as exc:
             errors.append(exc)
 

@@ -69,9 +69,15 @@ class RecorderService:
     file is never overwritten: the run is recorded under a new name.
     """
 
-    def __init__(self, session, keys: LoopKeys, out: Path, config_path: str | None = None):
+    def __init__(self, session, keys: LoopKeys, out: Path, config_path: str | None = None,
+                 can_mirror: str | None = None):
         self.keys = keys
         self.out = Path(out)
+        self._mirror = None
+        if can_mirror:  # every delivered frame onto a python-can interface, as the recorder receives it
+            from jitterloop.services.runtime.can_bridge import CanMirror, open_bus
+
+            self._mirror = CanMirror(open_bus(can_mirror))
         self._config_text = None
         if config_path:  # stored in every recording (config/services.toml)
             try:
@@ -90,6 +96,8 @@ class RecorderService:
         wait_matching([self._report], time.monotonic() + timeout, "recorder")
 
     def close(self) -> None:
+        if self._mirror is not None:
+            self._mirror.bus.shutdown()
         for s in self._subs:
             s.undeclare()
         self._report.undeclare()
@@ -124,6 +132,8 @@ class RecorderService:
             nonlocal count
             for rec in m["recs"]:
                 writer.add(m["node"], rec)
+                if self._mirror is not None:
+                    self._mirror(m["node"], rec)
             count += len(m["recs"])
             if m.get("inst") is not None:
                 ends[m["inst"]] = max(ends.get(m["inst"], 0), int(m.get("seq", 0)) + len(m["recs"]))
@@ -173,8 +183,9 @@ class RecorderService:
                     writer.log("recorder", "WARNING", line)  # and in the file's own log
                 writer.close()
                 writer = None
+                mirrored = {} if self._mirror is None else {"mirrored": self._mirror.sent, "mirror_failed": self._mirror.failed}
                 self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
-                                        "missing": missing, **paths}))
+                                        "missing": missing, **mirrored, **paths}))
                 flush = None
 
 
@@ -225,7 +236,7 @@ def run_service(name: str, config: ServiceConfig) -> int:
                 host.close()
             return 0
         if name == "recorder":
-            rec = RecorderService(session, keys, Path(config.out), config.path)
+            rec = RecorderService(session, keys, Path(config.out), config.path, config.can_mirror)
             try:
                 rec.wait_ready(timeout=120)
                 rec.serve()

@@ -18,6 +18,7 @@ Every error names the field and the file, before any service starts::
 
     [recorder]
     out = "runs/compose"             # recordings are written under this folder
+    can_mirror = "socketcan:vcan0"   # optional: send every delivered frame on this python-can interface
 
     [security]                       # optional (services/deploy/access_control.py, docs/reliability.md)
     secoc = true                     # authenticate M1 and M2 (default: true when key_file is set)
@@ -80,6 +81,7 @@ class ServiceConfig:
     scenarios: tuple[Scenario, ...] = ()
     out: str = "runs/service"
     security: SecurityConfig = field(default_factory=SecurityConfig)
+    can_mirror: str | None = None
 
     def session_options(self, service: str) -> SessionOptions:
         """Options for ``service``: the listener listens, the others connect.
@@ -262,4 +264,9 @@ def load_service_config(path, env=None) -> ServiceConfig:
     scenarios = tuple(_scenario(path, i, d) for i, d in enumerate(run.get("scenarios", ())))
     out = env.get("JITTERLOOP_OUT", raw.get("recorder", {}).get("out", "runs/service"))
     security = _security(path, raw, env)
-    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security)
+    can_mirror = raw.get("recorder", {}).get("can_mirror")
+    if can_mirror is not None:
+        head = str(can_mirror).split(",", 1)[0]
+        if not isinstance(can_mirror, str) or ":" not in head or head.startswith(":") or head.endswith(":"):
+            raise _err(path, "recorder.can_mirror", f"expected INTERFACE:CHANNEL (a python-can interface), got {can_mirror!r}")
+    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security, can_mirror)

@@ -8,8 +8,9 @@ adapter is to Zenoh. Two directions:
   python-can bus, so ``candump``, a CAN tool or a real node on that
   interface sees the loop's traffic: ids and data exactly, in delivery order.
   In-process runs go as fast as they compute; the interface gets the
-  frames in order, not at the emulated instants (a wall-clock run would pace
-  them; the in-process runtime has none).
+  frames in order, not at the emulated instants. In a Zenoh deployment the
+  recorder service mirrors (configuration ``[recorder] can_mirror``), so a
+  wall-clock run puts them on the interface at about their real instants.
 * **input** (:func:`read_frames`): the frames a python-can bus has received
   (another tool, a real node) after it opened, drained until the interface
   has been quiet for ``idle`` seconds, become the schedule of a gateway node

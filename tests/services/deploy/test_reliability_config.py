@@ -70,3 +70,17 @@ def test_security_sections_parse_and_default_off(tmp_path):
     assert any("usrpwd/user" in x for x in c.session_options("sensor").cfg)
     with pytest.raises(ValueError, match="no credentials for service 'plant'"):
         c.session_options("plant")
+
+
+def test_recorder_can_mirror_is_read_and_checked(tmp_path):
+    from jitterloop.services.deploy.launcher import write_service_config
+    from jitterloop.services.deploy.service_config import ConfigError, load_service_config
+
+    path = write_service_config(tmp_path / "s.toml", "jl", "tcp/127.0.0.1:7447", tmp_path / "out", None,
+                                can_mirror="socketcan:vcan0")
+    assert load_service_config(path).can_mirror == "socketcan:vcan0"
+    assert load_service_config(write_service_config(tmp_path / "t.toml", "jl", "tcp/127.0.0.1:7447",
+                                                    tmp_path / "out")).can_mirror is None
+    path.write_text(path.read_text().replace('"socketcan:vcan0"', '"vcan0"'))
+    with pytest.raises(ConfigError, match="recorder.can_mirror"):
+        load_service_config(path)

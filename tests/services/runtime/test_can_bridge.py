@@ -152,3 +152,29 @@ def test_cli_run_mirrors_and_takes_frames(tmp_path, capsys):
     assert [(m.arbitration_id, bytes(m.data).hex()) for m in seen] == [(r["id"], r["data"]) for r in rec.channel("bus")]
     assert sum(1 for m in seen if m.arbitration_id == 0x300) == 3
     assert rec.metadata["external_frames"] == 3
+
+
+def test_cli_run_on_zenoh_services_mirrors_through_the_recorder(tmp_path, capsys):
+    """``jitterloop run --can-mirror``: the recorder service (its own process) sends every delivered frame."""
+    import json
+
+    from jitterloop.analysis.recording import read_recording
+    from jitterloop.services.cli import main
+
+    spec = f"udp_multicast:239.74.163.{random.randrange(2, 250)},port={random.randrange(43200, 43900)}"
+    try:
+        listener = open_bus(spec)
+    except OSError as exc:
+        pytest.skip(f"udp_multicast unavailable: {exc}")
+    try:
+        assert main(["run", "--plant", "second", "--samples", "12", "--can-mirror", spec, "--out", str(tmp_path / "o"),
+                     "--json"]) == 0
+        got = drain(listener)
+    finally:
+        listener.shutdown()
+    summary = json.loads(capsys.readouterr().out)
+    rec = read_recording(summary["recording"])
+    bus = rec.channel("bus")
+    assert summary["can"]["mirrored"] == len(bus) and summary["can"]["mirror_failed"] == 0
+    # the bus host publishes its records in delivery order and Zenoh keeps a publisher's order
+    assert [(m.arbitration_id, bytes(m.data).hex()) for m in got] == [(r["id"], r["data"]) for r in bus]
