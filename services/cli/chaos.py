@@ -45,7 +45,8 @@ def _cmd_chaos(args) -> int:
         res = run_kill9(scenario, args.service, args.kill_after, work, speed=args.speed)
         report = kill9_report(scenario, res)
         text = "\n".join(f"  {k}: {v}" for k, v in report.items())
-        print(f"chaos scenario kill9 ({args.service}):\n{text}")
+        if not args.json:
+            print(f"chaos scenario kill9 ({args.service}):\n{text}")
     else:
         if args.scenario not in SCENARIOS:
             chaos_plan(args.scenario)  # raises, listing the valid names
@@ -53,9 +54,13 @@ def _cmd_chaos(args) -> int:
               flush=True)
         rep = run_chaos(args.scenario, scenario)
         report = rep.to_json()
-        print(rep.text())
+        if not args.json:
+            print(rep.text())
     target.write_text(json.dumps(report, indent=2, sort_keys=True, default=str) + "\n")
-    print(f"report: {target}")
+    if args.json:
+        print(json.dumps(report, sort_keys=True, default=str))
+    else:
+        print(f"report: {target}")
     return 0
 
 
@@ -83,6 +88,7 @@ def register(subparsers) -> None:
                    choices=("sensor", "bus", "controller", "actuator", "plant", "recorder"), help="kill9: which service to kill (default controller)")
     p.add_argument("--kill-after", type=positive_float, default=11.0,
                    help="kill9: wall seconds after the start (default 11: sample 33 of the second-order plant, just after a reference step)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object (as written to the file)")
     p.add_argument("--samples", type=positive_int, default=60, help="kill9: samples in the run (default 60)")
     p.add_argument("--speed", type=positive_float, default=1.0, help="kill9: wall-clock speed (default 1)")
     p.set_defaults(func=_cmd_chaos)

@@ -37,6 +37,8 @@ def test_cli_writes_a_report(tmp_path, capsys):
     assert main(["chaos", "forge", "--out", str(tmp_path)]) == 2  # never overwrites
     assert main(["chaos", "meteor", "--out", str(tmp_path)]) == 2
     assert "valid:" in capsys.readouterr().err
+    assert main(["chaos", "forge", "--out", str(tmp_path / "j"), "--json"]) == 0  # the file's JSON on stdout
+    assert json.loads(capsys.readouterr().out) == json.loads((tmp_path / "j" / "chaos-forge.json").read_text())
 
 
 def test_kill9_controller_restores_from_checkpoint_and_the_recording_survives(tmp_path):
