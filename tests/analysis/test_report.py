@@ -154,3 +154,19 @@ def test_load_runs_selects_and_check_runs_catches_a_mismatch(run_dir, doc):
 def test_report_without_report_json_is_a_user_error(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "reproduce" in capsys.readouterr().err
+
+
+def test_report_in_svg_with_captions_and_progress(run_dir, tmp_path, capsys):
+    """``report --format svg``: every figure an SVG, the box plots' caption under them, progress on stderr."""
+    import shutil
+
+    other = tmp_path / "svg"
+    shutil.copytree(run_dir, other, ignore=shutil.ignore_patterns("figures", "report.md"))
+    assert main(["report", str(other), "--format", "svg", "--figures-only"]) == 0
+    err = capsys.readouterr().err
+    assert "jitterloop report: reading" in err and "writing tables and SVG figures" in err
+    md = (other / "report.md").read_text()
+    links = re.findall(r"!\[[^\]]*\]\((figures/[^)]+)\)", md)
+    assert links and all(l.endswith(".svg") and (other / l).read_bytes().startswith(b"<?xml") for l in links)
+    assert "whiskers" in md and "interquartile range" in md
+    assert "(1 seed)" in md  # one seed loaded: no range over one run
