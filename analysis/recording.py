@@ -94,7 +94,13 @@ from jitterloop.analysis.convergence import DEFAULT_ATOL, DEFAULT_RTOL, converge
 from jitterloop.analysis.metrics import RunMetrics, run_metrics
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
 
-from jitterloop.protocol.recording import LOG_SCHEMA_NAME, METADATA_NAME, METADATA_TYPES_NAME, decode_metadata
+from jitterloop.protocol.recording import (
+    LOG_LEVELS,
+    LOG_SCHEMA_NAME,
+    METADATA_NAME,
+    METADATA_TYPES_NAME,
+    decode_metadata,
+)
 
 __all__ = [
     "RecordingError",
@@ -481,6 +487,10 @@ class RecordingAnalysis:
     has_theory : bool
     warnings : list of str
     truncated : bool
+    attachments : tuple of str
+        Names of the files stored in the recording (format 2 on).
+    log_levels : dict
+        Lines of the ``/log`` channel by level name (``WARNING``: drops among them).
     """
 
     path: str
@@ -491,6 +501,8 @@ class RecordingAnalysis:
     has_theory: bool
     warnings: list
     truncated: bool
+    attachments: tuple = ()
+    log_levels: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """One JSON-ready dict (non-finite numbers as ``None``)."""
@@ -519,6 +531,8 @@ class RecordingAnalysis:
             "metadata": self.metadata,
             "truncated": self.truncated,
             "warnings": list(self.warnings),
+            "attachments": list(self.attachments),
+            "log_levels": dict(self.log_levels),
         }
         return _json_safe(out)
 
@@ -603,4 +617,10 @@ def analyze_recording(recording, rtol: float = DEFAULT_RTOL, atol: float = DEFAU
     if theory is None:
         theory = log.params()
     conv = convergence(log, theory, rtol=rtol, atol=atol)
-    return RecordingAnalysis(recording.path, md, log, metrics, conv, has_theory, warnings, recording.truncated)
+    levels: dict[str, int] = {}
+    names = {v: k for k, v in LOG_LEVELS.items()}
+    for line in recording.logs:
+        name = names.get(line.get("level"), "UNKNOWN")
+        levels[name] = levels.get(name, 0) + 1
+    return RecordingAnalysis(recording.path, md, log, metrics, conv, has_theory, warnings, recording.truncated,
+                             tuple(sorted(recording.attachments)), levels)

@@ -100,6 +100,9 @@ def analyze_text(result) -> str:
         f"ISE (continuous)             {_fmt(m.ise_continuous)}",
         f"diverged                     {'yes' if m.diverged else 'no'}   (max |y| {_fmt(m.max_abs_y, '.4g')})",
         "",
+        "log        " + (", ".join(f"{n} {k.lower()}" for k, n in sorted(result.log_levels.items())) or "no lines")
+        + "   attachments " + (", ".join(result.attachments) or "none"),
+        "",
         f"parameter convergence: band {result.convergence.rtol:g} |ref| + {result.convergence.atol:g}",
         f"{'param':<6} {'final':>12} {'k_final':>8} {'t_final':>9} {'theory':>12} {'k_theory':>9}",
     ]

@@ -391,6 +391,7 @@ def test_drops_and_log_lines_are_foxglove_log_messages(tmp_path):
     assert LOG_SCHEMA["required"] == ["timestamp", "level", "message", "name", "file", "line"]
 
 
+
 def write_format1(path, telemetry, md):
     """A recording as the writer made it before format 2: every metadata value JSON text (a string
     JSON-encoded twice), ``/<node>/<ch>`` topics, no types record, no attachments, no log channel."""
@@ -428,6 +429,8 @@ def test_format1_recordings_still_read_and_analyze(telemetry, recorded, tmp_path
     got_new = json.loads(capsys.readouterr().out)
     got_old.pop("recording"), got_new.pop("recording")
     got_old["metadata"].pop("format"), got_new["metadata"].pop("format")
+    assert got_old.pop("attachments") == [] and "protocol/jitterloop.dbc" in got_new.pop("attachments")
+    assert got_old.pop("log_levels") == got_new.pop("log_levels") == {}
     assert got_old == got_new
 
 
@@ -561,3 +564,9 @@ def test_service_logs_go_into_a_closed_recording(telemetry, tmp_path):
     with open(path, "rb") as f:  # mcap's own reader, CRCs checked, agrees
         assert sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages()) == len(telemetry) + 3
     assert not list(tmp_path.glob("*.tmp"))
+    from jitterloop.analysis.recording import analyze_recording
+
+    result = analyze_recording(path)  # analyze counts the log's lines by level and names the attachments
+    assert result.log_levels == {"INFO": 1, "WARNING": 1, "ERROR": 1} == result.to_json()["log_levels"]
+    text = cli_record.analyze_text(result)
+    assert "1 error, 1 info, 1 warning" in text and "logs/bus.log" in text
