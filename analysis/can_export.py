@@ -32,6 +32,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import can
+
 from jitterloop.analysis.recording import Recording, RecordingError, read_recording
 
 __all__ = ["CAN_LOG_FORMATS", "CanExport", "bus_messages", "export_can"]
@@ -92,8 +94,6 @@ def bus_messages(recording: Recording) -> list:
     RecordingError
         A ``bus`` record without a usable ``id``, ``t`` or ``data``.
     """
-    import can
-
     out = []
     for rec in recording.channel("bus"):
         try:
@@ -143,8 +143,6 @@ def export_can(recording, out) -> CanExport:
     >>> [(m.timestamp, hex(m.arbitration_id)) for m in can.LogReader(os.path.join(d, "r.log"))]
     [(0.25, '0x110')]
     """
-    import can
-
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in CAN_LOG_FORMATS:

@@ -75,6 +75,7 @@ class RecorderService:
         self.out = Path(out)
         self._mirror = None
         if can_mirror:  # every delivered frame onto a python-can interface, as the recorder receives it
+            # imported only when configured: python-can costs a service 0.17 s at start-up otherwise
             from jitterloop.services.runtime.can_bridge import CanMirror, open_bus
 
             self._mirror = CanMirror(open_bus(can_mirror))

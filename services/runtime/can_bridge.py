@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import time
 
+import can
+
 from jitterloop.protocol.frame import CanFrame
 
 __all__ = ["parse_interface", "open_bus", "CanMirror", "read_frames", "to_message"]
@@ -67,8 +69,6 @@ def parse_interface(spec: str) -> dict:
     >>> parse_interface("udp_multicast:239.74.163.2,port=43200")
     {'interface': 'udp_multicast', 'channel': '239.74.163.2', 'port': 43200}
     """
-    import can
-
     head, _, rest = str(spec).partition(",")
     interface, sep, channel = head.partition(":")
     if not sep or not interface or not channel:
@@ -86,8 +86,6 @@ def parse_interface(spec: str) -> dict:
 
 def open_bus(spec: str):
     """A python-can bus for ``spec`` (see :func:`parse_interface`); close it with ``shutdown()``."""
-    import can
-
     kwargs = parse_interface(spec)
     try:
         return can.Bus(**kwargs)
@@ -103,8 +101,6 @@ def to_message(record: dict):
     >>> to_message({"ch": "bus", "t": 0.25, "id": 0x108, "data": "0102"})
     can.Message(timestamp=0.25, arbitration_id=0x108, is_extended_id=False, dlc=2, data=[0x1, 0x2])
     """
-    import can
-
     fid = int(record["id"])
     return can.Message(timestamp=float(record["t"]), arbitration_id=fid, is_extended_id=fid > 0x7FF,
                        data=bytes.fromhex(record["data"]))
