@@ -41,6 +41,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from jitterloop.plant.delays import delay_profile
 from jitterloop.plant.lti import LtiPlant, preset
@@ -173,8 +174,6 @@ def ise_boxplots(runs, path, key: str = "ise") -> Path:
     legend names the models' colours (:data:`MODEL_COLOURS`); the caption to
     print beside it is :data:`BOXPLOT_CAPTION`.
     """
-    from matplotlib.patches import Patch
-
     plants = [p for p in ("first", "second") if any(r["plant"] == p for r in runs)]
     fig = Figure(figsize=(7 * len(plants), 4.2))
     axes = fig.subplots(1, len(plants), squeeze=False)

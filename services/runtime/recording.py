@@ -112,10 +112,12 @@ import os
 import threading
 import time
 import uuid
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from jitterloop.protocol.codec import DBC_RESOURCE
 from jitterloop.protocol.recording import (
     LOG_LEVELS,
     LOG_SCHEMA_NAME,
@@ -597,10 +599,6 @@ class RecordingWriter:
 
     def _attachments(self, extra: dict | None) -> dict:
         """The files stored in the recording: the DBC, the run configuration, then ``extra``."""
-        from importlib import resources
-
-        from jitterloop.protocol.codec import DBC_RESOURCE
-
         out = {
             f"protocol/{DBC_RESOURCE}": ("text/plain",
                                          resources.files("jitterloop.protocol").joinpath(DBC_RESOURCE).read_bytes()),
