@@ -651,9 +651,9 @@ class Codec:
 _LOOP_SIGNALS = {"sample": {"y", "counter"}, "actuation": {"u", "counter", "apply"}}
 # where the DBC must put the SecOC MAC of M1 (value signal y) and M2 (u): the bits SecOC fills
 _MAC_LAYOUT = {"y": (40, 24, "little_endian", False), "u": (41, 23, "little_endian", False)}
-_M1 = struct.Struct("<iB3x")  # y (int32, 1e-6), counter, 24 reserved bits
-_M2 = struct.Struct("<iBB2x")  # u (int32, 1e-6), counter, apply (bit 40), reserved
-_M1_VALUES = struct.Struct("<iB")  # what M1 decodes from (the reserved bytes may carry a MAC)
+_M1 = struct.Struct("<iB3x")  # y (int32, 1e-6), counter, secoc_mac (24 bits, zero here)
+_M2 = struct.Struct("<iBB2x")  # u (int32, 1e-6), counter, apply (bit 40), secoc_mac (zero here)
+_M1_VALUES = struct.Struct("<iB")  # what M1 decodes from (bytes 5..7 may carry a MAC)
 _M2_VALUES = struct.Struct("<iBB")  # byte 5: apply in bit 0, MAC bits above it
 
 
