@@ -1,18 +1,21 @@
-"""``jitterloop sweep``: degradation curves over the delay bound and the sampling period.
+"""``jitterloop sweep``: degradation curves over the delay bound and the sampling period, or any campaign.
 
 See :mod:`jitterloop.analysis.sweep` for what is swept and why; this module maps the
-command line to it; the runner is :func:`jitterloop.services.studies.sweep.run_point`.
+command line to it. Without ``--vary`` it runs the sweep's own points; with
+``--vary NAME=SPEC`` (any Scenario field, crossed with ``--plants``,
+``--models`` and the seeds) a campaign. Either way the runs go through
+:func:`jitterloop.services.studies.campaign.run_campaign` on ``--engine local|ray``
+and land in ``results.csv`` (one row a run) beside ``timings.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 from jitterloop.services.cli.common import CliError, default_out, fresh_dir, positive_int
 
-__all__ = ["parse_bounds", "register"]
+__all__ = ["parse_bounds", "campaign_spec", "register"]
 
 
 def parse_bounds(text: str) -> tuple[float, ...]:
@@ -53,22 +56,45 @@ def _csv(kind):
     return parse
 
 
+def campaign_spec(args):
+    """The campaign the command line asks for (a ``CampaignSpec``), and whether it is the classic bound and period sweep."""
+    from jitterloop.analysis.sweep import sweep_points
+    from jitterloop.services.studies.campaign import CampaignSpec, grid, parse_set, parse_vary
+
+    sets = dict(parse_set(t) for t in args.set)
+    varies = [parse_vary(t) for t in args.vary]
+    base = {"delay": "uniform", **sets}
+    if not varies:
+        if sets:
+            raise CliError("--set: only with --vary (the bound and period sweeps fix every other field)")
+        points = sweep_points(args.plants, args.models, range(args.seeds), args.bounds, args.periods,
+                              args.period_bound, args.basis)
+        cols = ("plant", "model", "delay_bound", "h", "seed")
+        return CampaignSpec(base, cols, tuple(tuple(getattr(p, c) for c in cols) for p in points)), True
+    named = {v.name for v in varies} | set(sets)
+    lead = []
+    if "model" not in named:
+        lead.insert(0, parse_vary("model=" + ",".join(str(m) for m in args.models)))
+    if "plant" not in named:
+        lead.insert(0, parse_vary("plant=" + ",".join(args.plants)))
+    return grid(lead + varies, range(args.seeds), base), False
+
+
 def _cmd_sweep(args) -> int:
+    from jitterloop.analysis.campaign import format_campaign, plot_campaign, summarize_campaign
     from jitterloop.analysis.sweep import (
         DEFAULT_BOUNDS,
+        SweepPoint,
+        SweepResult,
         format_sweep,
         plot_sweep,
-        run_sweep,
         summarize_sweep,
-        sweep_points,
         write_sweep_json,
     )
-    from jitterloop.services.studies.sweep import run_point
+    from jitterloop.services.studies.campaign import CampaignError, check_spec, run_campaign
 
     if args.bounds is None:
         args.bounds = DEFAULT_BOUNDS
-    if args.jobs is not None and args.jobs < 1:
-        raise CliError(f"--jobs: expected a positive number of processes, got {args.jobs}")
     if args.periods < 0:
         raise CliError(f"--periods: expected 0 or more, got {args.periods}")
     for p in args.plants:
@@ -81,22 +107,49 @@ def _cmd_sweep(args) -> int:
         raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
     if not 0.0 <= args.period_bound <= 1.0:
         raise CliError(f"--period-bound: expected a fraction of h in [0, 1], got {args.period_bound}")
-    out = fresh_dir(args.out or default_out("sweep"))
-    points = sweep_points(args.plants, args.models, range(args.seeds), args.bounds, args.periods, args.period_bound, args.basis)
-    t0 = time.perf_counter()
-    results = run_sweep(points, run_point, jobs=args.jobs, progress=not args.quiet)
-    elapsed = time.perf_counter() - t0
+    if args.jobs is not None and args.jobs < 1:
+        raise CliError(f"--workers: expected at least 1, got {args.jobs}")
+    if args.address is not None and args.engine != "ray":
+        raise CliError("--address: only with --engine ray")
+    try:
+        spec, classic = campaign_spec(args)
+        check_spec(spec)
+    except CampaignError as exc:
+        raise CliError(str(exc)) from None
+    if args.resume:
+        if args.out is None:
+            raise CliError("--resume: name the interrupted campaign's folder with --out")
+        out = args.out
+    else:
+        out = fresh_dir(args.out or default_out("sweep"))
+    try:
+        res = run_campaign(spec, out, engine=args.engine, workers=args.jobs, address=args.address,
+                           progress=not args.quiet, table=args.table)
+    except CampaignError as exc:
+        raise CliError(str(exc)) from None
+    failed = f", {res.failed} failed" if res.failed else ""
+    resumed = f" ({res.resumed} read back)" if res.resumed else ""
+    tail = f"{len(spec.points)} runs{resumed}{failed} in {res.elapsed_s:.1f} s ({args.engine}); {res.table}, {res.timings}"
+    if not classic:
+        groups = summarize_campaign(spec.columns, res.records, spec.points)
+        plot = plot_campaign(spec.columns, groups, out / f"campaign.{args.format}")
+        print(format_campaign(spec.columns, groups))
+        print(f"\n{tail}, {plot}")
+        return 0
+    results = [
+        SweepResult(SweepPoint(*spec.points[r["run"]]), r["ise"], r["ise_continuous"], r["diverged"], r["theta"])
+        for r in res.records if not r.get("error")
+    ]
     cells = summarize_sweep(results)
-    out.mkdir(parents=True, exist_ok=True)
     config = {
         "plants": list(args.plants), "models": list(args.models), "seeds": args.seeds, "bounds": list(args.bounds),
-        "periods": args.periods, "period_bound": args.period_bound, "basis": args.basis, "runs": len(points),
-        "elapsed_s": elapsed, "runtime": "inproc",
+        "periods": args.periods, "period_bound": args.period_bound, "basis": args.basis, "runs": len(spec.points),
+        "elapsed_s": res.elapsed_s, "runtime": "inproc", "engine": args.engine, "failed": res.failed,
     }
     write_sweep_json(results, cells, out / "sweep.json", config)
     figure = plot_sweep(cells, out / f"sweep.{args.format}")
     print(format_sweep(cells))
-    print(f"\n{len(points)} runs in {elapsed:.1f} s; {out / 'sweep.json'}, {figure}")
+    print(f"\n{tail}, {out / 'sweep.json'}, {figure}")
     return 0
 
 
@@ -104,11 +157,16 @@ def register(subparsers) -> None:
     """Add ``jitterloop sweep``."""
     p = subparsers.add_parser(
         "sweep",
-        help="ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants",
+        help="ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants; "
+             "or a campaign over any scenario field (--vary), locally or on Ray",
         description=(
             "Run the paper's loop with a uniform delay ref + U(0, b h) for each bound b at the paper's h, "
             "and across the rule-of-thumb interval of h at one bound, for every plant, model and seed; "
-            "print the ISE table, write OUT/sweep.json and OUT/sweep.png (or .pdf, .svg: --format)."
+            "print the ISE table, write OUT/sweep.json and OUT/sweep.png (or .pdf, .svg: --format). With --vary NAME=SPEC (any "
+            "scenario field, e.g. delay.bound=0:1:0.1 or h=2.0,2.4,2.8) run that grid crossed with the "
+            "plants, models and seeds instead. Every run lands in OUT/results.csv (one row a run; the same "
+            "bytes whatever the engine and workers), timings in OUT/timings.json; --resume continues an "
+            "interrupted campaign from OUT/runs.jsonl."
         ),
     )
     p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
@@ -122,7 +180,21 @@ def register(subparsers) -> None:
     p.add_argument("--basis", choices=("design", "plant"), default="design",
                    help="rule of thumb on the closed-loop design (default; gives the paper's h as the upper limit) "
                         "or on the open-loop plant")
-    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
+                   help="vary a scenario field (repeatable; dotted aliases such as delay.bound): "
+                        "START:STOP:STEP (stop included) or x,y,z; crossed with --plants, --models and --seeds")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="with --vary: fix a scenario field (default delay=uniform)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="where runs execute: local worker processes (default) or ray")
+    p.add_argument("--address", default=None,
+                   help="with --engine ray: a running cluster (auto, HOST:6379 or ray://HOST:10001); "
+                        "default: a local Ray started and stopped here")
+    p.add_argument("--jobs", "--workers", dest="jobs", type=positive_int, default=None,
+                   help="worker processes, or the CPUs of a local Ray (default: one per core)")
+    p.add_argument("--table", choices=("csv", "parquet"), default="csv", help="results table format (default csv)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the interrupted campaign in --out (the same command line) from what it wrote")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/sweep-TIMESTAMP); must be new or empty")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")

@@ -1,0 +1,524 @@
+"""Campaigns: many scenario runs on an engine, one tidy results table, resumable.
+
+A campaign is a base :class:`~jitterloop.services.loop.scenario.Scenario`
+(its fixed fields), the names of the fields that vary (the table's
+parameter columns) and one tuple of values per run (:class:`CampaignSpec`).
+:func:`grid` crosses ``--vary NAME=SPEC`` values (any Scenario field; dotted
+aliases such as ``delay.bound`` name ``delay_bound``) with the seeds;
+``jitterloop sweep``'s own bound and period sweeps are a campaign too.
+
+What lands in the output folder:
+
+``campaign.json``
+    the spec (base, columns, every run's values): what ``--resume`` reads;
+``runs.jsonl``
+    one line per finished run, appended as runs finish (metrics, the error
+    of a failed run, its seconds and where it ran); what an interrupted
+    campaign resumes from (a torn last line is ignored);
+``results.csv`` (or ``results.parquet``)
+    one row a run in run order: ``run``, every varied parameter, then the
+    metrics (``error`` names a failed run's exception). Nothing in it depends
+    on the engine, the number of workers, the order runs finished in or on
+    resuming: byte for byte the same table;
+``timings.json``
+    wall time, seconds per run and the engine's details.
+
+Each run is deterministic (seeded by its scenario), so the table is a pure
+function of the spec. When ``h`` is set and neither ``n_samples`` nor
+``half_period`` is, the run keeps the paper's experiment in seconds
+(:func:`jitterloop.analysis.sweep.experiment_for`) and its ISE window
+(:func:`jitterloop.analysis.sweep.window_for`), as ``jitterloop sweep`` does.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import os
+import socket
+import statistics
+import sys
+import time
+import typing
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.analysis.runlog import runlog_from_telemetry
+from jitterloop.analysis.sweep import experiment_for, window_for
+from jitterloop.plant.delays import DELAY_PROFILES
+from jitterloop.plant.lti import PRESETS
+from jitterloop.protocol.bit_timing import BitTiming
+from jitterloop.protocol.codec import SAMPLE_IDS
+from jitterloop.services.loop.scenario import Scenario, build_loop
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.studies.engines import TaskError, engine as make_engine
+
+__all__ = [
+    "CampaignError",
+    "Vary",
+    "CampaignSpec",
+    "CampaignResult",
+    "METRIC_COLUMNS",
+    "field_name",
+    "parse_value",
+    "parse_vary",
+    "parse_set",
+    "grid",
+    "check_spec",
+    "scenario_for",
+    "run_one",
+    "run_chunk",
+    "run_campaign",
+    "read_rows",
+    "results_table",
+]
+
+#: The metric columns of the results table, after ``run`` and the parameters
+#: (the final estimate follows as ``theta.a1``, ``theta.b1``, ...).
+METRIC_COLUMNS = ("diverged", "ise", "ise_continuous", "max_abs_y", "max_abs_y_window", "singular_designs", "error")
+
+_FIELDS = {f.name: f for f in fields(Scenario)}
+_TYPES = typing.get_type_hints(Scenario)
+
+
+class CampaignError(ValueError):
+    """A campaign that cannot be built or resumed as asked (a user error)."""
+
+
+def field_name(name: str) -> str:
+    """The Scenario field a campaign parameter names (``delay.bound`` and ``delay-bound`` are ``delay_bound``).
+
+    Examples
+    --------
+    >>> field_name("delay.bound")
+    'delay_bound'
+    >>> field_name("h")
+    'h'
+    """
+    f = name.strip().replace(".", "_").replace("-", "_")
+    if f not in _FIELDS:
+        raise CampaignError(f"unknown scenario field {name!r}; valid fields: {', '.join(_FIELDS)}")
+    return f
+
+
+def _kind(name: str):
+    """``(base type, None allowed)`` of a Scenario field."""
+    tp = _TYPES[name]
+    args = typing.get_args(tp)
+    if args:
+        base = [a for a in args if a is not type(None)]
+        return base[0], type(None) in args
+    return tp, False
+
+
+def parse_value(name: str, text: str):
+    """One value of field ``name`` from text (``none`` for an optional field's ``None``).
+
+    Examples
+    --------
+    >>> parse_value("model", "2"), parse_value("h", "0.33"), parse_value("half_period", "none")
+    (2, 0.33, None)
+    """
+    base, optional = _kind(name)
+    t = text.strip()
+    if optional and t.lower() == "none":
+        return None
+    try:
+        if base is int:
+            v = float(t)
+            if not v.is_integer():
+                raise ValueError
+            return int(v)
+        if base is float:
+            v = float(t)
+            if not math.isfinite(v):
+                raise ValueError
+            return v
+        if base is str:
+            if not t:
+                raise ValueError
+            return t
+    except ValueError:
+        raise CampaignError(f"{name}: expected {base.__name__}, got {text!r}") from None
+    raise CampaignError(f"{name}: cannot vary a field of type {base!r}")  # pragma: no cover - every field is int/float/str
+
+
+@dataclass(frozen=True)
+class Vary:
+    """A varied field and its values, in order."""
+
+    name: str
+    values: tuple
+
+
+def parse_vary(text: str) -> Vary:
+    """``NAME=START:STOP:STEP`` (stop included) or ``NAME=x,y,z`` for any Scenario field.
+
+    Examples
+    --------
+    >>> parse_vary("delay.bound=0:0.2:0.1")
+    Vary(name='delay_bound', values=(0.0, 0.1, 0.2))
+    >>> parse_vary("plant=first,second").values
+    ('first', 'second')
+    """
+    name, sep, spec = text.partition("=")
+    if not sep or not spec.strip():
+        raise CampaignError(f"--vary: expected NAME=START:STOP:STEP or NAME=x,y,z, got {text!r}")
+    f = field_name(name)
+    base, _ = _kind(f)
+    if ":" in spec and base in (int, float):
+        try:
+            start, stop, step = (float(v) for v in spec.split(":"))
+        except ValueError:
+            raise CampaignError(f"--vary {f}: expected START:STOP:STEP, got {spec!r}") from None
+        if not step > 0 or stop < start:
+            raise CampaignError(f"--vary {f}: expected STEP > 0 and STOP >= START, got {spec!r}")
+        n = int(math.floor((stop - start) / step + 1e-9))
+        raw = [round(start + i * step, 10) for i in range(n + 1)]
+        values = tuple(parse_value(f, repr(v)) for v in raw)
+    else:
+        values = tuple(parse_value(f, v) for v in spec.split(",") if v.strip())
+    if not values:
+        raise CampaignError(f"--vary {f}: no values in {spec!r}")
+    if len(set(values)) != len(values):
+        raise CampaignError(f"--vary {f}: repeated values in {spec!r}")
+    return Vary(f, values)
+
+
+def parse_set(text: str) -> tuple[str, object]:
+    """``NAME=VALUE``: a fixed field of the campaign's base scenario.
+
+    Examples
+    --------
+    >>> parse_set("delay=gam")
+    ('delay', 'gam')
+    """
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise CampaignError(f"--set: expected NAME=VALUE, got {text!r}")
+    f = field_name(name)
+    return f, parse_value(f, value)
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """What a campaign runs.
+
+    Attributes
+    ----------
+    base : dict
+        Fixed Scenario fields (``plant``, ``delay`` and ``model`` unless varied).
+    columns : tuple of str
+        The varied fields, in table order (``seed`` among them).
+    points : tuple of tuple
+        One tuple of values (in ``columns`` order) per run; the run's index is
+        its position.
+    """
+
+    base: dict
+    columns: tuple[str, ...]
+    points: tuple[tuple, ...]
+
+    def __post_init__(self) -> None:
+        for c in self.columns:
+            field_name(c)
+        for k in self.base:
+            field_name(k)
+        overlap = sorted(set(self.columns) & set(self.base))
+        if overlap:
+            raise CampaignError(f"campaign: {', '.join(overlap)} both fixed and varied")
+        missing = [n for n in ("plant", "delay", "model") if n not in self.base and n not in self.columns]
+        if missing:
+            raise CampaignError(f"campaign: no value for {', '.join(missing)} (give --set or --vary)")
+        bad = [p for p in self.points if len(p) != len(self.columns)]
+        if bad:
+            raise CampaignError(f"campaign: a run has {len(bad[0])} values for {len(self.columns)} columns")
+
+    def params(self, i: int) -> dict:
+        """The varied values of run ``i`` by name."""
+        return dict(zip(self.columns, self.points[i]))
+
+    def to_dict(self) -> dict:
+        return {"base": dict(self.base), "columns": list(self.columns), "points": [list(p) for p in self.points]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CampaignSpec":
+        return cls(dict(d["base"]), tuple(d["columns"]), tuple(tuple(p) for p in d["points"]))
+
+
+def grid(varies, seeds, base: dict | None = None) -> CampaignSpec:
+    """Cross the varied values with the seeds (seed innermost), in the order given.
+
+    Examples
+    --------
+    >>> s = grid([parse_vary("model=1,2")], range(2), {"plant": "first", "delay": "rd75"})
+    >>> s.columns, s.points
+    (('model', 'seed'), ((1, 0), (1, 1), (2, 0), (2, 1)))
+    """
+    varies = list(varies)
+    names = [v.name for v in varies]
+    if len(set(names)) != len(names):
+        raise CampaignError(f"--vary: a field varied twice ({', '.join(names)})")
+    if "seed" in names:
+        raise CampaignError("--vary seed: seeds come from --seeds")
+    seeds = tuple(int(s) for s in seeds)
+    points = tuple(tuple(vals) + (s,) for vals in itertools.product(*(v.values for v in varies)) for s in seeds)
+    return CampaignSpec(dict(base or {}), tuple(names) + ("seed",), points)
+
+
+def check_spec(spec: CampaignSpec) -> None:
+    """Refuse, before any run, a value no run could take: an unknown plant, delay profile, model, bitrate or loop.
+
+    Values that only fail in combination (or in the run) are left to the run,
+    whose error the campaign reports with its parameters.
+    """
+    checks = {
+        "plant": lambda v: v in PRESETS or f"valid plants: {', '.join(PRESETS)}",
+        "delay": lambda v: v in DELAY_PROFILES or f"valid delay profiles: {', '.join(DELAY_PROFILES)}",
+        "model": lambda v: v in (1, 2) or "valid models: 1, 2",
+        "loop": lambda v: v in SAMPLE_IDS or f"valid loops: {', '.join(SAMPLE_IDS)}",
+    }
+    values = {k: {v} for k, v in spec.base.items()}
+    for j, c in enumerate(spec.columns):
+        values.setdefault(c, set()).update(p[j] for p in spec.points)
+    for name, vals in values.items():
+        for v in sorted(vals, key=repr):
+            if name == "bitrate":
+                try:
+                    BitTiming.from_bitrate(v)
+                except ValueError as exc:
+                    raise CampaignError(f"bitrate: {exc}") from None
+            elif name in checks:
+                ok = checks[name](v)
+                if ok is not True:
+                    raise CampaignError(f"{name}: unknown value {v!r}; {ok}")
+
+
+def scenario_for(base: dict, params: dict) -> tuple[Scenario, tuple[float, float]]:
+    """The scenario of one run and its ISE window.
+
+    A set ``h`` without ``n_samples`` and ``half_period`` keeps the paper's
+    experiment in seconds (:func:`~jitterloop.analysis.sweep.experiment_for`);
+    the window is :func:`~jitterloop.analysis.sweep.window_for` whenever ``h`` is set.
+    """
+    d = {**base, **params}
+    h = d.get("h")
+    if h is not None and "n_samples" not in d and "half_period" not in d:
+        d["n_samples"], d["half_period"] = experiment_for(d["plant"], h)
+    sc = Scenario(**d)
+    window = sc.preset.ise_window if h is None else window_for(sc.plant, sc.period)
+    return sc, tuple(float(v) for v in window)
+
+
+def run_one(base: dict, params: dict) -> dict:
+    """Run one campaign point in process and return its metrics (``error`` is ``None``)."""
+    sc, window = scenario_for(base, params)
+    rt = InProcessRuntime(build_loop(sc), keep=True).run()
+    log = runlog_from_telemetry(rt.telemetry, h=sc.period, order=sc.preset.plant.order)
+    del rt
+    m = run_metrics(log, sc.preset, window=window)
+    return {
+        "diverged": m.diverged, "ise": m.ise, "ise_continuous": m.ise_continuous, "max_abs_y": m.max_abs_y,
+        "max_abs_y_window": m.max_abs_y_window, "singular_designs": log.singular, "error": None,
+        "theta": m.params,
+    }
+
+
+def run_chunk(task: tuple) -> list[dict]:
+    """The engine's task: ``(base, [(index, params), ...])`` -> one record per run.
+
+    A run that raises gives a record with its ``error`` (exception type and
+    message) and the campaign goes on; ``seconds`` and ``host`` say how long
+    it took and where (they go to the timings, never to the results).
+    """
+    base, items = task
+    host = f"{socket.gethostname()}:{os.getpid()}"
+    out = []
+    for index, params in items:
+        t0 = time.perf_counter()
+        try:
+            rec = run_one(base, params)
+        except Exception as exc:  # a failed run is reported, it does not stop the campaign
+            rec = {"error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
+        rec.update({"run": index, "seconds": time.perf_counter() - t0, "host": host})
+        out.append(rec)
+    return out
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """A finished campaign: its records in run order and where it wrote.
+
+    Attributes
+    ----------
+    spec : CampaignSpec
+    records : tuple of dict
+        One per run, in run order (``run``, the metrics or ``error``).
+    failed : int
+    resumed : int
+        Runs read back from an earlier, interrupted attempt.
+    elapsed_s : float
+        Wall time of this attempt.
+    table, timings : Path
+    """
+
+    spec: CampaignSpec
+    records: tuple
+    failed: int
+    resumed: int
+    elapsed_s: float
+    table: Path
+    timings: Path
+
+
+def read_rows(path: Path) -> dict[int, dict]:
+    """Finished runs by index from ``runs.jsonl`` (a torn or empty line is skipped; the last record of a run wins)."""
+    done: dict[int, dict] = {}
+    if not path.exists():
+        return done
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # the line being written when the campaign stopped
+            if isinstance(rec, dict) and isinstance(rec.get("run"), int) and not rec.get("lost"):
+                done[rec["run"]] = rec
+    return done
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def results_table(spec: CampaignSpec, records, path: Path, fmt: str = "csv") -> Path:
+    """Write the tidy table: ``run``, the parameters, :data:`METRIC_COLUMNS`, ``theta.*``; one row a run."""
+    records = sorted(records, key=lambda r: r["run"])
+    names = sorted({n for r in records for n in (r.get("theta") or {})})
+    header = ["run", *spec.columns, *METRIC_COLUMNS, *(f"theta.{n}" for n in names)]
+    rows = []
+    for r in records:
+        theta = r.get("theta") or {}
+        rows.append([r["run"], *spec.points[r["run"]], *(r.get(c) for c in METRIC_COLUMNS),
+                     *(theta.get(n) for n in names)])
+    path = Path(path)
+    if fmt == "csv":
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(header)
+        for row in rows:
+            w.writerow([_cell(v) for v in row])
+        path.write_text(buf.getvalue(), encoding="utf-8")
+    elif fmt == "parquet":
+        import pyarrow as pa  # optional: only a Parquet table needs it
+        import pyarrow.parquet as pq
+
+        table = pa.table({h: [row[i] for row in rows] for i, h in enumerate(header)})
+        pq.write_table(table, path)
+    else:
+        raise CampaignError(f"--table: unknown format {fmt!r}; valid formats: csv, parquet")
+    return path
+
+
+def _describe(spec: CampaignSpec, i: int) -> str:
+    return ", ".join(f"{k}={v}" for k, v in spec.params(i).items())
+
+
+def _progress(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="run", desc="campaign", dynamic_ncols=True, disable=not enabled)
+
+
+def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: int | None = None,
+                 address: str | None = None, progress: bool = True, table: str = "csv",
+                 chunk: int | None = None) -> CampaignResult:
+    """Run every point of ``spec`` not yet in ``out/runs.jsonl``; write the table and the timings.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+    out : Path
+        The campaign's folder: new, or one this spec already started (resumed).
+    engine : str
+        ``local`` or ``ray`` (:mod:`jitterloop.services.studies.engines`).
+    workers : int, optional
+        Local processes, or the CPUs of a local Ray (default: one per core).
+    address : str, optional
+        A running Ray cluster (engine ``ray``).
+    progress : bool
+        A progress bar: runs done, failed, time left.
+    table : str
+        ``csv`` or ``parquet``.
+    chunk : int, optional
+        Runs per task (default: about 8 tasks per worker, at most 32 runs).
+
+    Returns
+    -------
+    CampaignResult
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    spec_path, log_path = out / "campaign.json", out / "runs.jsonl"
+    if spec_path.exists():
+        old = CampaignSpec.from_dict(json.loads(spec_path.read_text()))
+        if old != spec:
+            raise CampaignError(f"{out}: holds another campaign (campaign.json differs): choose another --out")
+    else:
+        spec_path.write_text(json.dumps(spec.to_dict()))
+    done = read_rows(log_path)
+    done = {i: r for i, r in done.items() if 0 <= i < len(spec.points)}
+    resumed = len(done)
+    todo = [i for i in range(len(spec.points)) if i not in done]
+    t0 = time.perf_counter()
+    failed = sum(1 for r in done.values() if r.get("error"))
+    lost: dict[int, dict] = {}
+    with make_engine(engine, workers, address) as eng:
+        details = eng.details()
+        n_workers = max(1, int(details.get("workers") or 1))
+        size = chunk or max(1, min(32, len(todo) // (8 * n_workers) or 1))
+        chunks = [todo[j:j + size] for j in range(0, len(todo), size)]
+        tasks = [(spec.base, [(i, spec.params(i)) for i in c]) for c in chunks]
+        with open(log_path, "a", encoding="utf-8") as log, _progress(len(spec.points), resumed, progress) as bar:
+            bar.set_postfix(failed=failed)
+            for k, res in eng.imap(run_chunk, tasks):
+                if isinstance(res, TaskError):  # the whole task was lost (its worker died): retried on resume
+                    res = [{"run": i, "error": f"lost: {res}", "lost": True} for i in chunks[k]]
+                for rec in res:
+                    log.write(json.dumps(rec) + "\n")
+                    if rec.get("error"):
+                        failed += 1
+                        bar.write(f"run {rec['run']} failed ({_describe(spec, rec['run'])}): {rec['error']}",
+                                  file=sys.stderr)
+                    (lost if rec.get("lost") else done)[rec["run"]] = rec
+                log.flush()
+                bar.update(len(res))
+                bar.set_postfix(failed=failed)
+    elapsed = time.perf_counter() - t0
+    records = tuple({**lost, **done}[i] for i in sorted(set(done) | set(lost)))
+    table_path = results_table(spec, records, out / f"results.{table}", table)
+    secs = [r["seconds"] for r in records if "seconds" in r]
+    hosts: dict[str, int] = {}
+    for r in records:
+        host = str(r.get("host", "?")).rsplit(":", 1)[0]
+        hosts[host] = hosts.get(host, 0) + 1
+    timings = {
+        **details, "runs": len(spec.points), "done": len(records), "failed": failed, "resumed": resumed,
+        "elapsed_s": elapsed, "chunk": size,
+        "run_s_median": statistics.median(secs) if secs else None,
+        "run_s_mean": statistics.fmean(secs) if secs else None,
+        "run_s_total": math.fsum(secs), "runs_by_host": hosts,
+    }
+    timings_path = out / "timings.json"
+    timings_path.write_text(json.dumps(timings, indent=1))
+    return CampaignResult(spec, records, failed, resumed, elapsed, table_path, timings_path)

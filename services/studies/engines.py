@@ -1,0 +1,206 @@
+"""Where the runs of a campaign execute: local worker processes or a Ray cluster.
+
+An *engine* maps a picklable, module-level function over a list of tasks and
+yields ``(task index, result)`` pairs as tasks finish, in whatever order they
+finish. Nothing a run computes depends on the engine: the caller orders the
+results by task index, so a campaign's results table is the same whichever
+engine ran it and on how many workers.
+
+``local``
+    ``workers`` ``spawn`` processes of this machine (one: in this process, no
+    pool at all).
+``ray``
+    the tasks of an existing Ray cluster (``address``: ``"auto"`` or
+    ``"HOST:6379"``, what ``ray start --head`` prints), or of a local Ray
+    started with ``workers`` CPUs and stopped again when the engine closes.
+    Every machine of the cluster needs the same jitterloop installed.
+
+A task that raises comes back as its exception (an instance of
+:class:`TaskError`), never ends the map: the campaign reports it and goes on.
+
+Engines come from :data:`ENGINES` by name (:func:`engine`); an unknown name
+lists the valid ones.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+
+__all__ = ["TaskError", "LocalEngine", "RayEngine", "ENGINES", "engine"]
+
+
+class TaskError(RuntimeError):
+    """A task that failed in its worker (or lost its worker): what came back instead of a result."""
+
+
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}".splitlines()[0]
+
+
+class LocalEngine:
+    """Worker processes on this machine (``spawn``); one worker runs in this process.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Processes (default: one per core).
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None, address: str | None = None):
+        if address is not None:
+            raise ValueError("--address: only the ray engine connects to a cluster")
+        self.workers = int(workers or os.cpu_count() or 1)
+        if self.workers < 1:
+            raise ValueError(f"--workers: expected at least 1, got {workers}")
+        self._pool = None
+
+    def __enter__(self) -> "LocalEngine":
+        if self.workers > 1:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def details(self) -> dict:
+        """What ran the tasks (for the timings file, never for the results)."""
+        return {"engine": self.name, "workers": self.workers, "cpus": os.cpu_count()}
+
+    def imap(self, fn, tasks):
+        """Yield ``(index, result or TaskError)`` as tasks finish.
+
+        At most ``2 * workers`` tasks are in flight, so the memory a campaign
+        holds does not grow with its length.
+        """
+        tasks = list(tasks)
+        if self._pool is None:
+            for i, t in enumerate(tasks):
+                try:
+                    yield i, fn(t)
+                except Exception as exc:  # a failed task is a result, not the end of the campaign
+                    yield i, TaskError(_describe(exc))
+            return
+        pending = {}
+        it = iter(enumerate(tasks))
+        limit = 2 * self.workers
+
+        def fill():
+            for i, t in it:
+                pending[self._pool.submit(fn, t)] = i
+                if len(pending) >= limit:
+                    return
+
+        fill()
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                i = pending.pop(fut)
+                exc = fut.exception()
+                yield i, (TaskError(_describe(exc)) if exc is not None else fut.result())
+            fill()
+
+
+class RayEngine:
+    """Tasks on a Ray cluster: an existing one (``address``) or a local one started here.
+
+    Parameters
+    ----------
+    workers : int, optional
+        CPUs of the local Ray this engine starts (default: one per core);
+        ignored with ``address`` (the cluster's CPUs are used).
+    address : str, optional
+        A running cluster (``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:10001"``).
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int | None = None, address: str | None = None):
+        self.workers = None if workers is None else int(workers)
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"--workers: expected at least 1, got {workers}")
+        self.address = address
+        self._ray = None
+        self._remote = {}
+
+    def __enter__(self) -> "RayEngine":
+        import ray  # a declared dependency; imported here so that the local engine never pays for it
+
+        self._ray = ray
+        opts = {"include_dashboard": False, "log_to_driver": False, "logging_level": "WARNING"}
+        if self.address is not None:
+            ray.init(address=self.address, **opts)
+        else:
+            ray.init(num_cpus=self.workers or os.cpu_count() or 1, **opts)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._ray is not None:
+            self._ray.shutdown()  # stops a local Ray it started; disconnects from a cluster
+            self._ray = None
+
+    def details(self) -> dict:
+        """The cluster's nodes and CPUs (for the timings file, never for the results)."""
+        ray = self._ray
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        return {
+            "engine": self.name, "address": self.address or "local", "workers": int(ray.cluster_resources().get("CPU", 0)),
+            "nodes": len(nodes), "ray": ray.__version__,
+        }
+
+    def imap(self, fn, tasks):
+        """Yield ``(index, result or TaskError)`` as tasks finish.
+
+        At most four tasks per cluster CPU are in flight (results are fetched as
+        they finish), so a long campaign holds no more than that in memory.
+        """
+        ray = self._ray
+        remote = self._remote.get(fn)
+        if remote is None:
+            remote = self._remote[fn] = ray.remote(num_cpus=1, max_retries=1)(fn)
+        limit = 4 * max(1, int(ray.cluster_resources().get("CPU", 1)))
+        it = iter(enumerate(tasks))
+        pending = {}
+
+        def fill():
+            for i, t in it:
+                pending[remote.remote(t)] = i
+                if len(pending) >= limit:
+                    return
+
+        fill()
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                i = pending.pop(ref)
+                try:
+                    res = ray.get(ref)
+                except Exception as exc:  # the task raised or its worker died
+                    cause = getattr(exc, "cause", None)
+                    res = TaskError(_describe(cause if isinstance(cause, BaseException) else exc))
+                yield i, res
+            fill()
+
+
+#: Engines by name.
+ENGINES = {"local": LocalEngine, "ray": RayEngine}
+
+
+def engine(name: str, workers: int | None = None, address: str | None = None):
+    """The engine ``name`` (a context manager); an unknown name is a ``ValueError`` listing the valid ones.
+
+    Examples
+    --------
+    >>> with engine("local", workers=1) as e:
+    ...     sorted(e.imap(abs, [-2, 3]))
+    [(0, 2), (1, 3)]
+    """
+    cls = ENGINES.get(name)
+    if cls is None:
+        raise ValueError(f"--engine: unknown engine {name!r}; valid engines: {', '.join(ENGINES)}")
+    return cls(workers, address)

@@ -1,0 +1,130 @@
+"""Campaigns: the grid, one run against reproduce's route, the table on every engine, failures, resume."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.campaign import (
+    CampaignError,
+    CampaignSpec,
+    check_spec,
+    grid,
+    parse_set,
+    parse_vary,
+    run_campaign,
+    run_one,
+    scenario_for,
+)
+from jitterloop.services.studies.experiment import run_inproc
+from jitterloop.services.studies.reproduce import row_from_log
+
+BASE = {"plant": "second", "delay": "uniform", "model": 2}
+
+
+def tiny_spec():
+    """4 good runs and 2 that fail in the run (half_period 0)."""
+    return CampaignSpec(
+        BASE, ("half_period", "delay_bound", "seed"),
+        ((30, 0.5, 0), (30, 0.5, 1), (0, 1.0, 0), (30, 1.0, 0), (30, 1.0, 1), (0, 0.5, 1)),
+    )
+
+
+def test_vary_specs_ranges_lists_aliases_and_types():
+    assert parse_vary("delay.bound=0:1:0.25").values == (0.0, 0.25, 0.5, 0.75, 1.0)
+    assert parse_vary("delay_bound=0:0.3:0.1").values == (0.0, 0.1, 0.2, 0.3)  # no float drift past stop
+    assert parse_vary("n_samples=40:60:10").values == (40, 50, 60)
+    assert parse_vary("h=2.0,2.4,2.8").values == (2.0, 2.4, 2.8)
+    assert parse_vary("half_period=none,20").values == (None, 20)
+    assert parse_set("delay=gam") == ("delay", "gam")
+    for bad in ("colour=1,2", "model=x", "h=", "h=1:0:0.1", "h=1,1", "model"):
+        with pytest.raises(CampaignError):
+            parse_vary(bad)
+
+
+def test_grid_crosses_in_the_order_given_with_the_seed_innermost():
+    s = grid([parse_vary("plant=first,second"), parse_vary("model=1,2")], range(3), {"delay": "rd75"})
+    assert s.columns == ("plant", "model", "seed")
+    assert len(s.points) == 12 and s.points[:4] == (("first", 1, 0), ("first", 1, 1), ("first", 1, 2), ("first", 2, 0))
+    with pytest.raises(CampaignError, match="valid plants"):
+        check_spec(grid([parse_vary("plant=third")], range(1), {"delay": "ref", "model": 1}))
+    with pytest.raises(CampaignError, match="no value for model"):
+        grid([parse_vary("plant=first")], range(1), {"delay": "ref"})
+
+
+def test_a_campaign_run_has_reproduce_s_metrics():
+    sc = Scenario("first", "rd100", 1, 3)
+    row = row_from_log(sc, run_inproc(sc), None)
+    got = run_one({"delay": "rd100"}, {"plant": "first", "model": 1, "seed": 3})
+    for k in ("ise", "ise_continuous", "diverged", "max_abs_y", "max_abs_y_window"):
+        assert got[k] == row[k]
+    assert got["theta"] == row["params"]
+
+
+def test_a_set_period_keeps_the_experiment_in_seconds():
+    sc, window = scenario_for(BASE, {"h": 0.165, "seed": 0})
+    assert (sc.n_samples, sc.half_period) == (166, 60)
+    assert window[1] == pytest.approx(26.4, rel=0.01)
+    sc, _ = scenario_for(BASE, {"h": 0.165, "n_samples": 50, "seed": 0})
+    assert (sc.n_samples, sc.half_period) == (50, None)
+
+
+def test_the_table_is_the_same_bytes_on_every_engine_and_failures_are_rows(tmp_path):
+    spec = tiny_spec()
+    one = run_campaign(spec, tmp_path / "one", "local", workers=1, progress=False)
+    ray = run_campaign(spec, tmp_path / "ray", "ray", workers=2, progress=False, chunk=1)
+    table = one.table.read_bytes()
+    assert ray.table.read_bytes() == table
+    assert one.failed == ray.failed == 2
+    lines = table.decode().splitlines()
+    assert len(lines) == 1 + len(spec.points)
+    assert lines[0].startswith("run,half_period,delay_bound,seed,diverged,ise,")
+    assert "ValueError: scenario: half_period must be a whole number" in lines[3]
+    t = json.loads(ray.timings.read_text())
+    assert t["engine"] == "ray" and t["workers"] == 2 and t["done"] == 6
+
+
+def test_an_interrupted_campaign_resumes_from_what_it_wrote(tmp_path):
+    spec = tiny_spec()
+    full = run_campaign(spec, tmp_path / "full", "local", workers=1, progress=False)
+    part = tmp_path / "part"
+    run_campaign(spec, part, "local", workers=1, progress=False)
+    lines = (part / "runs.jsonl").read_text().splitlines(keepends=True)
+    (part / "runs.jsonl").write_text("".join(lines[:3]) + lines[3][:25])  # stopped while writing run 3
+    (part / "results.csv").unlink()
+    res = run_campaign(spec, part, "local", workers=1, progress=False)
+    assert res.resumed == 3
+    assert res.table.read_bytes() == full.table.read_bytes()
+    with pytest.raises(CampaignError, match="another campaign"):
+        run_campaign(grid([parse_vary("model=1")], range(1), {"plant": "first", "delay": "ref"}), part, progress=False)
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "jitterloop", "sweep", *args], capture_output=True, text=True,
+                          timeout=120, cwd=cwd)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--vary", "colour=1"], "unknown scenario field 'colour'"),
+    (["--vary", "model=x"], "model: expected int"),
+    (["--vary", "plant=third"], "valid plants"),
+    (["--address", "auto"], "--address: only with --engine ray"),
+    (["--engine", "spark"], "invalid choice"),
+])
+def test_bad_campaign_arguments_are_one_line_and_exit_2(tmp_path, args, words):
+    r = _cli(*args, "--out", str(tmp_path / "o"), "--quiet")
+    assert r.returncode == 2, r.stderr
+    assert words in r.stderr.strip().splitlines()[-1]  # one line (argparse's own errors follow its usage)
+
+
+def test_the_command_line_campaign_writes_its_table_and_plot(tmp_path):
+    out = tmp_path / "c"
+    r = _cli("--plants", "second", "--models", "2", "--vary", "delay.bound=0,1", "--seeds", "2", "--jobs", "1",
+             "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert (out / "results.csv").read_text().count("\n") == 5 and (out / "campaign.png").is_file()
+    r = _cli("--plants", "second", "--models", "2", "--vary", "delay.bound=0,1", "--seeds", "2", "--jobs", "1",
+             "--out", str(out), "--quiet", "--resume")
+    assert r.returncode == 0 and "4 read back" in r.stdout
