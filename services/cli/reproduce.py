@@ -20,10 +20,14 @@ def _cmd_reproduce(args) -> int:
         raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
     if args.transport == "zenoh" and args.no_record:
         raise CliError("--no-record: the zenoh transport always records (its numbers are read from the recordings)")
+    if args.engine != "local" and args.transport != "inproc":
+        raise CliError(f"--engine {args.engine}: only with --transport inproc (the zenoh transport runs its own service stacks)")
+    if args.address is not None and args.engine != "ray":
+        raise CliError("--address: only with --engine ray")
     out = fresh_dir(args.out or default_out("reproduce"))
     t0 = time.perf_counter()
     report = reproduce(args.seeds, out, jobs=args.jobs, progress=not args.quiet, transport=args.transport,
-                       record=not args.no_record, rrd_all=args.rrd_all)
+                       record=not args.no_record, rrd_all=args.rrd_all, engine=args.engine, address=args.address)
     t_runs = time.perf_counter() - t0
     print(report["summary_text"])
     print(f"\n{len(report['runs'])} runs ({args.transport}) in {t_runs:.1f} s; report: {out / 'report.json'}")
@@ -58,6 +62,11 @@ def register(subparsers) -> None:
     p.add_argument("--rrd-all", action="store_true",
                    help="inproc only: a Rerun .rrd for every run (default: for seed 0; every run has its MCAP)")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown report and figures at the end")
-    p.add_argument("--jobs", type=positive_int, default=None, help="parallel workers or service stacks (default: one per core)")
+    p.add_argument("--jobs", "--workers", dest="jobs", type=positive_int, default=None,
+                   help="parallel workers or service stacks (default: one per core)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="inproc only: where the runs execute, local worker processes (default) or ray")
+    p.add_argument("--address", default=None,
+                   help="with --engine ray: a running cluster (auto, HOST:6379); default: a local Ray started and stopped here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_reproduce)

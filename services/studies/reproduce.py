@@ -24,8 +24,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 
 from jitterloop.analysis.metrics import run_metrics
@@ -41,8 +39,9 @@ from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.launcher import run_stacks
 from jitterloop.services.deploy.service import recording_metadata, recording_name
+from jitterloop.services.studies.engines import ENGINES, TaskError, engine as make_engine
 
-__all__ = ["TRANSPORTS", "row_from_log", "run_row", "theory_block", "reproduce"]
+__all__ = ["TRANSPORTS", "row_from_log", "run_row", "run_rows", "theory_block", "reproduce"]
 
 TRANSPORTS = ("zenoh", "inproc")
 
@@ -93,6 +92,11 @@ def run_row(job: tuple) -> dict:
     return row_from_log(scenario, log, rel)
 
 
+def run_rows(jobs: list) -> list[dict]:
+    """:func:`run_row` over a few jobs: one engine task."""
+    return [run_row(j) for j in jobs]
+
+
 def theory_block() -> dict:
     """Zero-delay parameters and model 2's expectation under every profile."""
     out = {}
@@ -113,20 +117,18 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, unit="run", desc="reproduce", dynamic_ncols=True, disable=not enabled)
 
 
-def _reproduce_inproc(scenarios, out: Path, rec_dir: Path | None, jobs: int, bar, rrd_all: bool = False) -> list[dict]:
+def _reproduce_inproc(scenarios, out: Path, rec_dir: Path | None, jobs: int, bar, rrd_all: bool = False,
+                      engine: str = "local", address: str | None = None) -> list[dict]:
     jobs_list = [(i, s, None if rec_dir is None else str(rec_dir), str(out), rrd_all) for i, s in enumerate(scenarios)]
-    if jobs == 1:
-        rows = []
-        for j in jobs_list:
-            rows.append(run_row(j))
-            bar.update()
-        return rows
-    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
-        rows = []
-        for row in pool.map(run_row, jobs_list, chunksize=8):
-            rows.append(row)
-            bar.update()
-    return rows
+    chunks = [jobs_list[j:j + 8] for j in range(0, len(jobs_list), 8)]
+    rows: list = [None] * len(chunks)
+    with make_engine(engine, jobs, address) as eng:
+        for k, res in eng.imap(run_rows, chunks):
+            if isinstance(res, TaskError):
+                raise RuntimeError(f"runs {chunks[k][0][0]}-{chunks[k][-1][0]} failed: {res}")
+            rows[k] = res
+            bar.update(len(res))
+    return [row for chunk in rows for row in chunk]
 
 
 def _reproduce_zenoh(scenarios, out: Path, rec_dir: Path, jobs: int, bar) -> list[dict]:
@@ -144,7 +146,8 @@ def _reproduce_zenoh(scenarios, out: Path, rec_dir: Path, jobs: int, bar) -> lis
 
 
 def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = True,
-              transport: str = "zenoh", record: bool = True, rrd_all: bool = False) -> dict:
+              transport: str = "zenoh", record: bool = True, rrd_all: bool = False,
+              engine: str = "local", address: str | None = None) -> dict:
     """Run the 16 paper runs for seeds ``0..seeds-1``; write ``out/report.json``.
 
     Parameters
@@ -164,6 +167,14 @@ def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = T
     rrd_all : bool
         In process: a Rerun ``.rrd`` for every run, not only for seed 0
         (the recorder of the ``zenoh`` transport always writes both).
+    engine : str
+        In process: where the runs execute, ``local`` worker processes or
+        ``ray`` (:mod:`jitterloop.services.studies.engines`); the rows are the same.
+        On a cluster of machines the recordings land on each worker's disk
+        under ``out``: use a shared folder or ``record=False``.
+    address : str, optional
+        With ``engine="ray"``: a running cluster (default: a local Ray started
+        and stopped here).
 
     Returns
     -------
@@ -172,15 +183,19 @@ def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = T
     """
     if transport not in TRANSPORTS:
         raise ValueError(f"--transport: expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
+    if engine not in ENGINES:
+        raise ValueError(f"--engine: unknown engine {engine!r}; valid engines: {', '.join(ENGINES)}")
+    if engine != "local" and transport != "inproc":
+        raise ValueError(f"--engine {engine}: only with --transport inproc (the zenoh transport runs its own service stacks)")
     scenarios = paper_scenarios(range(seeds))
-    jobs = jobs or os.cpu_count() or 1
+    jobs = jobs or (None if engine == "ray" and address else os.cpu_count() or 1)
     out.mkdir(parents=True, exist_ok=True)
     rec_dir = out / "recordings" if (record or transport == "zenoh") else None
     if rec_dir is not None:
         rec_dir.mkdir(parents=True, exist_ok=True)
     with _progress(len(scenarios), progress) as bar:
         if transport == "inproc":
-            rows = _reproduce_inproc(scenarios, out, rec_dir, jobs, bar, rrd_all)
+            rows = _reproduce_inproc(scenarios, out, rec_dir, jobs, bar, rrd_all, engine, address)
         else:
             rows = _reproduce_zenoh(scenarios, out, rec_dir, jobs, bar)
     report = {

@@ -89,3 +89,12 @@ def test_the_quickstart_form_runs_with_its_default_relative_output_folder(tmp_pa
     (run_dir,) = (tmp_path / "runs").iterdir()
     rows = json.loads((run_dir / "report.json").read_text())["runs"]
     assert len(rows) == 16 and all((run_dir / row["recording"]).is_file() for row in rows)
+
+
+def test_in_process_rows_are_the_same_on_ray(tmp_path):
+    local = reproduce(1, tmp_path / "local", jobs=1, progress=False, transport="inproc", record=False)
+    ray = reproduce(1, tmp_path / "ray", jobs=2, progress=False, transport="inproc", record=False, engine="ray")
+    assert ray["runs"] == local["runs"]
+    assert (tmp_path / "ray" / "report.json").read_bytes() == (tmp_path / "local" / "report.json").read_bytes()
+    with pytest.raises(ValueError, match="only with --transport inproc"):
+        reproduce(1, tmp_path / "z", transport="zenoh", engine="ray")
