@@ -10,13 +10,15 @@ involving the matrix exponential", IEEE TAC 23(3), 1978). No grid.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import expm
 
-from jitterloop.plant.discretize import zoh_step
+from jitterloop.plant.discretize import _modal, zoh_step
 from jitterloop.plant.lti import LtiPlant
 
-__all__ = ["sampled_ise", "continuous_ise", "in_window"]
+__all__ = ["sampled_ise", "continuous_ise", "continuous_ise_segments", "in_window"]
 
 _EPS = 1e-9
 
@@ -151,3 +153,93 @@ def continuous_ise(
         if t >= hi:
             break
     return total
+
+
+@lru_cache(maxsize=64)
+def _error_gramian(plant: LtiPlant) -> _Gramian:
+    """The :class:`_Gramian` of ``(r - y)^2`` over the flow ``z = [x, u, r]`` (one per plant)."""
+    n = plant.order
+    F = np.zeros((n + 2, n + 2))
+    F[:n, :n] = plant.A
+    F[:n, n] = plant.B[:, 0]
+    c = np.zeros(n + 2)
+    c[:n] = -plant.C[0]
+    c[n + 1] = 1.0
+    return _Gramian(F, np.outer(c, c))
+
+
+def continuous_ise_segments(
+    plant: LtiPlant,
+    x0,
+    t_apply,
+    u_apply,
+    t_ref,
+    r_values,
+    window,
+    t0: float = 0.0,
+) -> float:
+    """:func:`continuous_ise` with every segment's Gramian at once (the campaigns' fast route).
+
+    The same pieces as :func:`continuous_ise` (input and reference held
+    between their change instants), the state carried across them in the
+    plant's modal coordinates and the quadratic forms ``z' W(dt) z`` summed
+    in one vectorised step: about twenty times faster on a paper run, equal
+    to rounding (the tests compare the two). Falls back to
+    :func:`continuous_ise` when the plant or the augmented flow has no
+    well-conditioned modal form.
+
+    Parameters
+    ----------
+    plant, x0, t_apply, u_apply, t_ref, r_values, window, t0
+        As :func:`continuous_ise`.
+
+    Examples
+    --------
+    >>> from jitterloop.plant.lti import plant_from_tf
+    >>> v = continuous_ise_segments(plant_from_tf([1.0], [1.0, 1.0]), [0.0], [0.0], [1.0], [0.0], [1.0], (0.0, 2.0))
+    >>> round(v, 10) == round((1 - np.exp(-4.0)) / 2, 10)
+    True
+    """
+    t_apply = np.asarray(t_apply, float)
+    u_apply = np.asarray(u_apply, float)
+    t_ref = np.asarray(t_ref, float)
+    r_values = np.asarray(r_values, float)
+    lo, hi = map(float, window)
+    if hi < lo:
+        raise ValueError(f"expected window (start, end) with start <= end, got {window!r}")
+    n = plant.order
+    modal = _modal(plant)
+    gram = _error_gramian(plant)
+    if modal is None or not gram.modal or hi <= t0:
+        return continuous_ise(plant, x0, t_apply, u_apply, t_ref, r_values, window, t0)
+    lam, V, Vinv, VinvB = modal
+    inner = np.concatenate([t_apply, t_ref, [lo]])
+    pts = np.unique(np.concatenate([[t0], inner[(inner > t0) & (inner < hi)], [hi]]))
+    start, dt = pts[:-1], np.diff(pts)
+    iu = np.searchsorted(t_apply, start, side="right") - 1
+    u = np.where((iu >= 0) & (t_apply.size > 0), u_apply[np.clip(iu, 0, None)] if t_apply.size else 0.0, 0.0)
+    ir = np.searchsorted(t_ref, start, side="right") - 1
+    r = np.where((ir >= 0) & (t_ref.size > 0), r_values[np.clip(ir, 0, None)] if t_ref.size else 0.0, 0.0)
+    lt = dt[:, None] * lam[None, :]
+    a = np.exp(lt)
+    small = np.abs(lt) < 1e-5
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.where(small, dt[:, None] * (1.0 + lt / 2.0 + lt * lt / 6.0), np.expm1(lt) / np.where(lam == 0, 1.0, lam))
+    b = phi * VinvB[None, :] * u[:, None]
+    w = np.empty((start.size, n), complex)
+    w0 = (Vinv @ np.asarray(x0, float).reshape(n)).astype(complex)
+    for j in range(n):  # each modal coordinate at each segment's start, carried exactly
+        wj, col, aj, bj = complex(w0[j]), [], a[:, j].tolist(), b[:, j].tolist()
+        for ai, bi in zip(aj, bj):
+            col.append(wj)
+            wj = ai * wj + bi
+        w[:, j] = col
+    x = (w @ V.T).real
+    inside = start >= lo - 0.0
+    z = np.concatenate([x, u[:, None], r[:, None]], axis=1)[inside]
+    S = gram.S
+    T = dt[inside][:, None, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ker = np.where(gram.small, T, np.expm1(S[None] * T) / np.where(gram.small, 1.0, S)[None])
+    q = z @ gram.Vinv.T
+    return float(np.einsum("si,ij,sij,sj->", q, gram.QV, ker, q).real)

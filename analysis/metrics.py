@@ -54,8 +54,13 @@ class RunMetrics:
         yield from (self.ise, self.ise_continuous, self.diverged, self.max_abs_y, self.max_abs_y_window, self.params)
 
 
-def run_metrics(log: RunLog, preset: PlantPreset, window=None) -> RunMetrics:
-    """ISE over ``window`` (default: the paper's) and the final parameters."""
+def run_metrics(log: RunLog, preset: PlantPreset, window=None, continuous=continuous_ise) -> RunMetrics:
+    """ISE over ``window`` (default: the paper's) and the final parameters.
+
+    ``continuous`` computes the continuous ISE (default
+    :func:`~jitterloop.analysis.ise.continuous_ise`; campaigns pass the
+    vectorised :func:`~jitterloop.analysis.ise.continuous_ise_segments`, equal to rounding).
+    """
     window = preset.ise_window if window is None else window
     max_abs_y = float(np.max(np.abs(log.y)))
     inside = in_window(log.t, window)
@@ -67,5 +72,5 @@ def run_metrics(log: RunLog, preset: PlantPreset, window=None) -> RunMetrics:
         ise = sampled_ise(log.t, log.r - log.y, log.h, window)
         t_apply, u_apply = log.applied_inputs()
         x0 = log.x0 if log.x0.size else np.zeros(preset.plant.order)
-        ise_c = continuous_ise(preset.plant, x0, t_apply, u_apply, log.t, log.r, window)
+        ise_c = continuous(preset.plant, x0, t_apply, u_apply, log.t, log.r, window)
     return RunMetrics(ise, ise_c, diverged, max_abs_y, max_abs_y_window, log.params())

@@ -70,14 +70,14 @@ def campaign_spec(args):
         points = sweep_points(args.plants, args.models, range(args.seeds), args.bounds, args.periods,
                               args.period_bound, args.basis)
         cols = ("plant", "model", "delay_bound", "h", "seed")
-        return CampaignSpec(base, cols, tuple(tuple(getattr(p, c) for c in cols) for p in points)), True
+        return CampaignSpec(base, cols, tuple(tuple(getattr(p, c) for c in cols) for p in points), args.path), True
     named = {v.name for v in varies} | set(sets)
     lead = []
     if "model" not in named:
         lead.insert(0, parse_vary("model=" + ",".join(str(m) for m in args.models)))
     if "plant" not in named:
         lead.insert(0, parse_vary("plant=" + ",".join(args.plants)))
-    return grid(lead + varies, range(args.seeds), base), False
+    return grid(lead + varies, range(args.seeds), base, args.path), False
 
 
 def _cmd_sweep(args) -> int:
@@ -192,6 +192,9 @@ def register(subparsers) -> None:
                         "default: a local Ray started and stopped here")
     p.add_argument("--jobs", "--workers", dest="jobs", type=positive_int, default=None,
                    help="worker processes, or the CPUs of a local Ray (default: one per core)")
+    p.add_argument("--path", choices=("batch", "node"), default="batch",
+                   help="batch: the seeds of each point in lock-step (numpy across runs; the node path where the bus "
+                        "could change the timing), the default; node: every run through the nodes (the reference)")
     p.add_argument("--table", choices=("csv", "parquet"), default="csv", help="results table format (default csv)")
     p.add_argument("--resume", action="store_true",
                    help="continue the interrupted campaign in --out (the same command line) from what it wrote")

@@ -46,6 +46,7 @@ import typing
 from dataclasses import dataclass, fields
 from pathlib import Path
 
+from jitterloop.analysis.ise import continuous_ise_segments
 from jitterloop.analysis.metrics import run_metrics
 from jitterloop.analysis.runlog import runlog_from_telemetry
 from jitterloop.analysis.sweep import experiment_for, window_for
@@ -55,6 +56,7 @@ from jitterloop.protocol.bit_timing import BitTiming
 from jitterloop.protocol.codec import SAMPLE_IDS
 from jitterloop.services.loop.scenario import Scenario, build_loop
 from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.studies.batch import run_batch
 from jitterloop.services.studies.engines import TaskError, engine as make_engine
 
 __all__ = [
@@ -63,6 +65,8 @@ __all__ = [
     "CampaignSpec",
     "CampaignResult",
     "METRIC_COLUMNS",
+    "PATHS",
+    "BATCH_SEEDS",
     "field_name",
     "parse_value",
     "parse_vary",
@@ -80,6 +84,14 @@ __all__ = [
 #: The metric columns of the results table, after ``run`` and the parameters
 #: (the final estimate follows as ``theta.a1``, ``theta.b1``, ...).
 METRIC_COLUMNS = ("diverged", "ise", "ise_continuous", "max_abs_y", "max_abs_y_window", "singular_designs", "error")
+
+#: How a campaign runs each point: ``batch`` (seeds of one point in lock-step,
+#: :mod:`jitterloop.services.studies.batch`, the node path where it does not
+#: apply) or ``node`` (every run through the nodes and the in-process runtime).
+PATHS = ("batch", "node")
+
+#: Seeds per lock-step batch: fixed, so a campaign's tasks do not depend on its workers.
+BATCH_SEEDS = 50
 
 _FIELDS = {f.name: f for f in fields(Scenario)}
 _TYPES = typing.get_type_hints(Scenario)
@@ -217,11 +229,14 @@ class CampaignSpec:
     points : tuple of tuple
         One tuple of values (in ``columns`` order) per run; the run's index is
         its position.
+    path : str
+        ``batch`` (default) or ``node`` (:data:`PATHS`).
     """
 
     base: dict
     columns: tuple[str, ...]
     points: tuple[tuple, ...]
+    path: str = "batch"
 
     def __post_init__(self) -> None:
         for c in self.columns:
@@ -234,6 +249,8 @@ class CampaignSpec:
         missing = [n for n in ("plant", "delay", "model") if n not in self.base and n not in self.columns]
         if missing:
             raise CampaignError(f"campaign: no value for {', '.join(missing)} (give --set or --vary)")
+        if self.path not in PATHS:
+            raise CampaignError(f"--path: unknown path {self.path!r}; valid paths: {', '.join(PATHS)}")
         bad = [p for p in self.points if len(p) != len(self.columns)]
         if bad:
             raise CampaignError(f"campaign: a run has {len(bad[0])} values for {len(self.columns)} columns")
@@ -243,14 +260,33 @@ class CampaignSpec:
         return dict(zip(self.columns, self.points[i]))
 
     def to_dict(self) -> dict:
-        return {"base": dict(self.base), "columns": list(self.columns), "points": [list(p) for p in self.points]}
+        return {"base": dict(self.base), "columns": list(self.columns), "points": [list(p) for p in self.points],
+                "path": self.path}
 
     @classmethod
     def from_dict(cls, d: dict) -> "CampaignSpec":
-        return cls(dict(d["base"]), tuple(d["columns"]), tuple(tuple(p) for p in d["points"]))
+        return cls(dict(d["base"]), tuple(d["columns"]), tuple(tuple(p) for p in d["points"]), d.get("path", "batch"))
+
+    def tasks(self, indices, workers: int = 1, chunk: int | None = None) -> list[list[int]]:
+        """The runs ``indices`` as engine tasks.
+
+        ``batch``: the seeds of one point in blocks of :data:`BATCH_SEEDS`
+        (``chunk`` if given), the same whatever the workers; ``node``: about
+        eight tasks per worker, at most 32 runs each.
+        """
+        indices = list(indices)
+        if self.path == "node":
+            size = chunk or max(1, min(32, len(indices) // (8 * max(1, workers)) or 1))
+            return [indices[j:j + size] for j in range(0, len(indices), size)]
+        keep = [j for j, c in enumerate(self.columns) if c != "seed"]
+        groups: dict[tuple, list[int]] = {}
+        for i in indices:
+            groups.setdefault(tuple(self.points[i][j] for j in keep), []).append(i)
+        size = chunk or BATCH_SEEDS
+        return [g[j:j + size] for g in groups.values() for j in range(0, len(g), size)]
 
 
-def grid(varies, seeds, base: dict | None = None) -> CampaignSpec:
+def grid(varies, seeds, base: dict | None = None, path: str = "batch") -> CampaignSpec:
     """Cross the varied values with the seeds (seed innermost), in the order given.
 
     Examples
@@ -267,7 +303,7 @@ def grid(varies, seeds, base: dict | None = None) -> CampaignSpec:
         raise CampaignError("--vary seed: seeds come from --seeds")
     seeds = tuple(int(s) for s in seeds)
     points = tuple(tuple(vals) + (s,) for vals in itertools.product(*(v.values for v in varies)) for s in seeds)
-    return CampaignSpec(dict(base or {}), tuple(names) + ("seed",), points)
+    return CampaignSpec(dict(base or {}), tuple(names) + ("seed",), points, path)
 
 
 def check_spec(spec: CampaignSpec) -> None:
@@ -314,13 +350,8 @@ def scenario_for(base: dict, params: dict) -> tuple[Scenario, tuple[float, float
     return sc, tuple(float(v) for v in window)
 
 
-def run_one(base: dict, params: dict) -> dict:
-    """Run one campaign point in process and return its metrics (``error`` is ``None``)."""
-    sc, window = scenario_for(base, params)
-    rt = InProcessRuntime(build_loop(sc), keep=True).run()
-    log = runlog_from_telemetry(rt.telemetry, h=sc.period, order=sc.preset.plant.order)
-    del rt
-    m = run_metrics(log, sc.preset, window=window)
+def _record(sc: Scenario, log, window) -> dict:
+    m = run_metrics(log, sc.preset, window=window, continuous=continuous_ise_segments)
     return {
         "diverged": m.diverged, "ise": m.ise, "ise_continuous": m.ise_continuous, "max_abs_y": m.max_abs_y,
         "max_abs_y_window": m.max_abs_y_window, "singular_designs": log.singular, "error": None,
@@ -328,25 +359,69 @@ def run_one(base: dict, params: dict) -> dict:
     }
 
 
-def run_chunk(task: tuple) -> list[dict]:
-    """The engine's task: ``(base, [(index, params), ...])`` -> one record per run.
+def _error(exc: BaseException) -> dict:
+    return {"error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
 
-    A run that raises gives a record with its ``error`` (exception type and
-    message) and the campaign goes on; ``seconds`` and ``host`` say how long
-    it took and where (they go to the timings, never to the results).
+
+def run_one(base: dict, params: dict) -> dict:
+    """Run one campaign point on the node path and return its metrics (``error`` is ``None``)."""
+    sc, window = scenario_for(base, params)
+    rt = InProcessRuntime(build_loop(sc), keep=True).run()
+    log = runlog_from_telemetry(rt.telemetry, h=sc.period, order=sc.preset.plant.order)
+    del rt
+    rec = _record(sc, log, window)
+    rec["path"] = "node"
+    return rec
+
+
+def _run_node(base: dict, index: int, params: dict, host: str) -> dict:
+    t0 = time.perf_counter()
+    try:
+        rec = run_one(base, params)
+    except Exception as exc:  # a failed run is reported, it does not stop the campaign
+        rec = _error(exc)
+    rec.update({"run": index, "seconds": time.perf_counter() - t0, "host": host})
+    return rec
+
+
+def run_chunk(task: tuple) -> list[dict]:
+    """The engine's task: ``(base, path, [(index, params), ...])`` -> one record per run.
+
+    ``path`` ``batch`` runs the items (the seeds of one point) in lock-step
+    and the node path for any the batch does not cover; ``node`` runs each
+    through the nodes. A run that raises gives a record with its ``error``
+    (exception type and message) and the campaign goes on; ``seconds``,
+    ``path`` and ``host`` say how long it took, how and where (they go to the
+    timings, never to the results).
     """
-    base, items = task
+    base, path, items = task
     host = f"{socket.gethostname()}:{os.getpid()}"
-    out = []
+    if path == "node":
+        return [_run_node(base, i, p, host) for i, p in items]
+    t0 = time.perf_counter()
+    built, out = [], {}
     for index, params in items:
-        t0 = time.perf_counter()
         try:
-            rec = run_one(base, params)
-        except Exception as exc:  # a failed run is reported, it does not stop the campaign
-            rec = {"error": f"{type(exc).__name__}: {exc}".splitlines()[0]}
-        rec.update({"run": index, "seconds": time.perf_counter() - t0, "host": host})
-        out.append(rec)
-    return out
+            built.append((index, params) + scenario_for(base, params))
+        except Exception as exc:
+            out[index] = {**_error(exc), "run": index, "seconds": 0.0, "host": host}
+    try:
+        logs = run_batch([b[2] for b in built])
+    except Exception:  # a batch that cannot run: each run on the node path, with its own error if any
+        logs = [None] * len(built)
+    covered = [(b, log) for b, log in zip(built, logs) if log is not None]
+    for (index, params, sc, window), log in covered:
+        try:
+            out[index] = {**_record(sc, log, window), "path": "batch"}
+        except Exception as exc:
+            out[index] = _error(exc)
+    per = (time.perf_counter() - t0) / max(1, len(covered))
+    for (index, *_), _log in covered:
+        out[index].update({"run": index, "seconds": per, "host": host})
+    for (index, params, _sc, _w), log in zip(built, logs):
+        if log is None:
+            out[index] = _run_node(base, index, params, host)
+    return [out[i] for i, _ in items]
 
 
 @dataclass(frozen=True)
@@ -461,7 +536,7 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
     table : str
         ``csv`` or ``parquet``.
     chunk : int, optional
-        Runs per task (default: about 8 tasks per worker, at most 32 runs).
+        Runs per task (default: :meth:`CampaignSpec.tasks`).
 
     Returns
     -------
@@ -486,9 +561,8 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
     with make_engine(engine, workers, address) as eng:
         details = eng.details()
         n_workers = max(1, int(details.get("workers") or 1))
-        size = chunk or max(1, min(32, len(todo) // (8 * n_workers) or 1))
-        chunks = [todo[j:j + size] for j in range(0, len(todo), size)]
-        tasks = [(spec.base, [(i, spec.params(i)) for i in c]) for c in chunks]
+        chunks = spec.tasks(todo, n_workers, chunk)
+        tasks = [(spec.base, spec.path, [(i, spec.params(i)) for i in c]) for c in chunks]
         with open(log_path, "a", encoding="utf-8") as log, _progress(len(spec.points), resumed, progress) as bar:
             bar.set_postfix(failed=failed)
             for k, res in eng.imap(run_chunk, tasks):
@@ -514,7 +588,8 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
         hosts[host] = hosts.get(host, 0) + 1
     timings = {
         **details, "runs": len(spec.points), "done": len(records), "failed": failed, "resumed": resumed,
-        "elapsed_s": elapsed, "chunk": size,
+        "elapsed_s": elapsed, "path": spec.path, "tasks": len(chunks),
+        "node_path_runs": sum(1 for r in records if r.get("path") == "node"),
         "run_s_median": statistics.median(secs) if secs else None,
         "run_s_mean": statistics.fmean(secs) if secs else None,
         "run_s_total": math.fsum(secs), "runs_by_host": hosts,

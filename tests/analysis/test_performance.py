@@ -138,3 +138,21 @@ def test_window_is_configurable(first_rd75_log, first_preset):
     full = performance(first_rd75_log, first_preset, window=(0.0, 229.6))
     assert len(full.sampled.steps) == 3
     assert full.sampled.iae > performance(first_rd75_log, first_preset).sampled.iae
+
+
+def test_the_vectorised_continuous_ise_equals_the_segment_by_segment_one(first_rd75_log, first_preset):
+    from jitterloop.analysis.ise import continuous_ise_segments
+
+    log, p = first_rd75_log, first_preset
+    t_apply, u_apply = log.applied_inputs()
+    for window in (p.ise_window, (0.0, 230.0), (71.3, 71.9)):
+        exact = continuous_ise(p.plant, log.x0, t_apply, u_apply, log.t, log.r, window)
+        assert continuous_ise_segments(p.plant, log.x0, t_apply, u_apply, log.t, log.r, window) == pytest.approx(exact, rel=1e-12)
+    second = preset("second")
+    rng = np.random.default_rng(3)
+    t_u = np.sort(rng.uniform(0, 20, 40))
+    u = rng.normal(size=40)
+    t_r = np.arange(0, 20, 0.33)
+    r = np.sign(np.sin(t_r))
+    exact = continuous_ise(second.plant, [0.2, -0.1], t_u, u, t_r, r, (3.0, 17.0))
+    assert continuous_ise_segments(second.plant, [0.2, -0.1], t_u, u, t_r, r, (3.0, 17.0)) == pytest.approx(exact, rel=1e-12)

@@ -58,8 +58,9 @@ def test_a_campaign_run_has_reproduce_s_metrics():
     sc = Scenario("first", "rd100", 1, 3)
     row = row_from_log(sc, run_inproc(sc), None)
     got = run_one({"delay": "rd100"}, {"plant": "first", "model": 1, "seed": 3})
-    for k in ("ise", "ise_continuous", "diverged", "max_abs_y", "max_abs_y_window"):
+    for k in ("ise", "diverged", "max_abs_y", "max_abs_y_window"):
         assert got[k] == row[k]
+    assert got["ise_continuous"] == pytest.approx(row["ise_continuous"], rel=1e-12)  # the vectorised route
     assert got["theta"] == row["params"]
 
 
@@ -74,9 +75,10 @@ def test_a_set_period_keeps_the_experiment_in_seconds():
 def test_the_table_is_the_same_bytes_on_every_engine_and_failures_are_rows(tmp_path):
     spec = tiny_spec()
     one = run_campaign(spec, tmp_path / "one", "local", workers=1, progress=False)
-    ray = run_campaign(spec, tmp_path / "ray", "ray", workers=2, progress=False, chunk=1)
+    ray = run_campaign(spec, tmp_path / "ray", "ray", workers=2, progress=False)
+    split = run_campaign(spec, tmp_path / "split", "local", workers=1, progress=False, chunk=1)  # other batches
     table = one.table.read_bytes()
-    assert ray.table.read_bytes() == table
+    assert ray.table.read_bytes() == table == split.table.read_bytes()
     assert one.failed == ray.failed == 2
     lines = table.decode().splitlines()
     assert len(lines) == 1 + len(spec.points)
@@ -84,6 +86,18 @@ def test_the_table_is_the_same_bytes_on_every_engine_and_failures_are_rows(tmp_p
     assert "ValueError: scenario: half_period must be a whole number" in lines[3]
     t = json.loads(ray.timings.read_text())
     assert t["engine"] == "ray" and t["workers"] == 2 and t["done"] == 6
+
+
+def test_the_batch_path_s_table_agrees_with_the_node_path_s(tmp_path):
+    spec = tiny_spec()
+    batch = run_campaign(spec, tmp_path / "b", "local", workers=1, progress=False).records
+    node = run_campaign(CampaignSpec(spec.base, spec.columns, spec.points, "node"), tmp_path / "n", "local",
+                        workers=1, progress=False).records
+    for b, n in zip(batch, node):
+        assert b["error"] == n["error"] and b.get("diverged") == n.get("diverged")
+        if b["error"] is None:
+            assert b["path"] == "batch" and n["path"] == "node"
+            assert b["ise"] == pytest.approx(n["ise"], rel=1e-9)
 
 
 def test_an_interrupted_campaign_resumes_from_what_it_wrote(tmp_path):
