@@ -197,7 +197,7 @@ def continuous_ise_segments(
     --------
     >>> from jitterloop.plant.lti import plant_from_tf
     >>> v = continuous_ise_segments(plant_from_tf([1.0], [1.0, 1.0]), [0.0], [0.0], [1.0], [0.0], [1.0], (0.0, 2.0))
-    >>> round(v, 10) == round((1 - np.exp(-4.0)) / 2, 10)
+    >>> bool(round(v, 10) == round((1 - np.exp(-4.0)) / 2, 10))
     True
     """
     t_apply = np.asarray(t_apply, float)
