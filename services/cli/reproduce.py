@@ -24,10 +24,13 @@ def _cmd_reproduce(args) -> int:
         raise CliError(f"--engine {args.engine}: only with --transport inproc (the zenoh transport runs its own service stacks)")
     if args.address is not None and args.engine != "ray":
         raise CliError("--address: only with --engine ray")
+    if args.path == "batch" and (args.transport != "inproc" or not args.no_record):
+        raise CliError("--path batch: only with --transport inproc --no-record (the batch path makes no recordings)")
     out = fresh_dir(args.out or default_out("reproduce"))
     t0 = time.perf_counter()
     report = reproduce(args.seeds, out, jobs=args.jobs, progress=not args.quiet, transport=args.transport,
-                       record=not args.no_record, rrd_all=args.rrd_all, engine=args.engine, address=args.address)
+                       record=not args.no_record, rrd_all=args.rrd_all, engine=args.engine, address=args.address,
+                       path=args.path)
     t_runs = time.perf_counter() - t0
     print(report["summary_text"])
     print(f"\n{len(report['runs'])} runs ({args.transport}) in {t_runs:.1f} s; report: {out / 'report.json'}")
@@ -61,6 +64,9 @@ def register(subparsers) -> None:
     p.add_argument("--no-record", action="store_true", help="inproc only: write no recordings (and no Markdown report)")
     p.add_argument("--rrd-all", action="store_true",
                    help="inproc only: a Rerun .rrd for every run (default: for seed 0; every run has its MCAP)")
+    p.add_argument("--path", choices=("node", "batch"), default="node",
+                   help="with --transport inproc --no-record: node = every run through the nodes (default), batch = "
+                        "the seeds of each cell in lock-step (numpy across runs: same tables, ISEs equal to rounding)")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown report and figures at the end")
     p.add_argument("--jobs", "--workers", dest="jobs", type=positive_int, default=None,
                    help="parallel workers or service stacks (default: one per core)")

@@ -14,6 +14,10 @@ Benchmarks (``--only NAME`` runs one):
 ``analyze``    ``analyze`` of a one-hour wall-clock-like second-order recording
 ``sweep``      the 11 bounds x 2 models x 2 plants x 20 seeds sweep (projected from a smaller one)
 ``diagnose``   ``diagnose`` of CSVs up to 100 000 samples
+``batch``      one 83-sample paper run on the lock-step batch path (100 seeds a cell), with and without its metrics
+``inproc100batch``  ``reproduce --seeds 100 --transport inproc --no-record --path batch`` on two workers
+``campaign``   a campaign (second order, 2 models x 11 bounds x 7 periods x N seeds) on the local engine and
+               on a local Ray, 1 and 2 workers: wall time, per-run cost, projections to 10 000 runs and N machines
 """
 
 from __future__ import annotations
@@ -29,7 +33,11 @@ from jitterloop.analysis.sweep import bench_sweep as sweep_timings
 from jitterloop.analysis.timing import wall_clock_timing
 from jitterloop.services.deploy.launcher import run_stacks
 from jitterloop.services.loop.scenario import Scenario, paper_scenarios
+from jitterloop.analysis.ise import continuous_ise_segments
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.services.studies.batch import run_batch
 from jitterloop.services.studies.bench_analyze import bench_analyze as analyze_timings
+from jitterloop.services.studies.campaign import grid, parse_vary, run_campaign
 from jitterloop.services.studies.experiment import run_inproc
 from jitterloop.services.studies.reproduce import reproduce
 from jitterloop.services.studies.sweep import run_point
@@ -107,6 +115,55 @@ def bench_diagnose(quick: bool) -> dict:
     return {f"samples_{r['samples']}_s": r["seconds"] for r in rows} | {"target_100k_s": 30}
 
 
+def bench_batch(quick: bool) -> dict:
+    seeds = 20 if quick else 100
+    run_batch(paper_scenarios([0])[:1])  # warm caches
+    per, with_metrics = [], []
+    for cell in paper_scenarios([0]):
+        scs = [Scenario(cell.plant, cell.delay, cell.model, s) for s in range(seeds)]
+        t0 = time.perf_counter()
+        logs = run_batch(scs)
+        t1 = time.perf_counter()
+        for sc, log in zip(scs, logs):
+            if log is not None:
+                run_metrics(log, sc.preset, continuous=continuous_ise_segments)
+        t2 = time.perf_counter()
+        per.append((t1 - t0) / seeds)
+        with_metrics.append((t2 - t0) / seeds)
+    return {"run_ms_median": 1e3 * statistics.median(per), "run_ms_max": 1e3 * max(per),
+            "run_with_metrics_ms_median": 1e3 * statistics.median(with_metrics), "seeds_per_batch": seeds,
+            "target_ms": 5}
+
+
+def bench_inproc100batch(quick: bool) -> dict:
+    seeds = 10 if quick else 100
+    times = []
+    for _ in range(1 if quick else 3):
+        with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+            t0 = time.perf_counter()
+            reproduce(seeds, Path(d) / "out", jobs=2, progress=False, transport="inproc", record=False, path="batch")
+            times.append(time.perf_counter() - t0)
+    return {"seeds": seeds, "runs": 16 * seeds, "workers": 2, "s_median": statistics.median(times), "target_s": 15}
+
+
+def bench_campaign(quick: bool) -> dict:
+    seeds = 2 if quick else 12
+    spec = grid([parse_vary("plant=second"), parse_vary("model=1,2"), parse_vary("delay.bound=0:1:0.1"),
+                 parse_vary("h=0.111:0.333:0.037")], range(seeds), {"delay": "uniform"})
+    res = {"runs": len(spec.points)}
+    for engine in ("local", "ray"):
+        for workers in (1, 2):
+            with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+                t0 = time.perf_counter()
+                run_campaign(spec, Path(d) / "c", engine, workers=workers, progress=False)
+                wall = time.perf_counter() - t0
+            res[f"{engine}{workers}_s"] = wall
+    per_run = res["local1_s"] / len(spec.points)
+    res.update({"per_run_ms": 1e3 * per_run, "projected_10k_local1_s": per_run * 10_000,
+                "projected_10k_per_machine_of_2_cores_s": per_run * 10_000 / 2})
+    return res
+
+
 BENCHMARKS = {
     "run": bench_run,
     "inproc100": bench_inproc100,
@@ -115,6 +172,9 @@ BENCHMARKS = {
     "analyze": bench_analyze,
     "sweep": bench_sweep,
     "diagnose": bench_diagnose,
+    "batch": bench_batch,
+    "inproc100batch": bench_inproc100batch,
+    "campaign": bench_campaign,
 }
 
 

@@ -38,6 +38,7 @@ import itertools
 import json
 import math
 import os
+import resource
 import socket
 import statistics
 import sys
@@ -593,6 +594,9 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
         "run_s_median": statistics.median(secs) if secs else None,
         "run_s_mean": statistics.fmean(secs) if secs else None,
         "run_s_total": math.fsum(secs), "runs_by_host": hosts,
+        # peak resident memory (MB) of this process and of the largest local worker process that ended
+        "rss_peak_mb": {"driver": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                        "local_workers": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024},
     }
     timings_path = out / "timings.json"
     timings_path.write_text(json.dumps(timings, indent=1))

@@ -26,6 +26,7 @@ import os
 import shutil
 from pathlib import Path
 
+from jitterloop.analysis.ise import continuous_ise, continuous_ise_segments
 from jitterloop.analysis.metrics import run_metrics
 from jitterloop.analysis.paper import DELAYS
 from jitterloop.analysis.recording import read_recording, runlogs
@@ -39,16 +40,21 @@ from jitterloop.services.runtime.inproc import InProcessRuntime
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.launcher import run_stacks
 from jitterloop.services.deploy.service import recording_metadata, recording_name
+from jitterloop.services.studies.batch import batch_key, run_scenarios
 from jitterloop.services.studies.engines import ENGINES, TaskError, engine as make_engine
 
-__all__ = ["TRANSPORTS", "row_from_log", "run_row", "run_rows", "theory_block", "reproduce"]
+__all__ = ["TRANSPORTS", "PATHS", "row_from_log", "run_row", "run_rows", "run_batch_rows", "theory_block", "reproduce"]
 
 TRANSPORTS = ("zenoh", "inproc")
 
+#: In process: every run through the nodes (``node``, the reference) or the
+#: seeds of each cell in lock-step (``batch``, :mod:`jitterloop.services.studies.batch`; no recordings).
+PATHS = ("node", "batch")
 
-def row_from_log(scenario: Scenario, log, recording: str | None) -> dict:
-    """One report.json row."""
-    m = run_metrics(log, scenario.preset)
+
+def row_from_log(scenario: Scenario, log, recording: str | None, continuous=continuous_ise) -> dict:
+    """One report.json row (``continuous``: the continuous-ISE route, :func:`~jitterloop.analysis.metrics.run_metrics`)."""
+    m = run_metrics(log, scenario.preset, continuous=continuous)
     row = {
         "plant": scenario.plant,
         "delay": scenario.delay,
@@ -95,6 +101,29 @@ def run_row(job: tuple) -> dict:
 def run_rows(jobs: list) -> list[dict]:
     """:func:`run_row` over a few jobs: one engine task."""
     return [run_row(j) for j in jobs]
+
+
+def run_batch_rows(job: tuple) -> list[dict]:
+    """``(first index, scenarios)`` of one cell -> their rows, run in lock-step (no recordings)."""
+    _, scenarios = job
+    logs, _ = run_scenarios(scenarios)
+    return [row_from_log(sc, log, None, continuous=continuous_ise_segments) for sc, log in zip(scenarios, logs)]
+
+
+def _reproduce_batch(scenarios, jobs: int, bar, engine: str, address: str | None) -> list[dict]:
+    cells: dict[tuple, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        cells.setdefault(batch_key(s), []).append(i)
+    blocks = [m[j:j + 50] for m in cells.values() for j in range(0, len(m), 50)]
+    rows: list = [None] * len(scenarios)
+    with make_engine(engine, jobs, address) as eng:
+        for k, res in eng.imap(run_batch_rows, [(b[0], [scenarios[i] for i in b]) for b in blocks]):
+            if isinstance(res, TaskError):
+                raise RuntimeError(f"runs {blocks[k][0]}..{blocks[k][-1]} failed: {res}")
+            for i, row in zip(blocks[k], res):
+                rows[i] = row
+            bar.update(len(res))
+    return rows
 
 
 def theory_block() -> dict:
@@ -147,7 +176,7 @@ def _reproduce_zenoh(scenarios, out: Path, rec_dir: Path, jobs: int, bar) -> lis
 
 def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = True,
               transport: str = "zenoh", record: bool = True, rrd_all: bool = False,
-              engine: str = "local", address: str | None = None) -> dict:
+              engine: str = "local", address: str | None = None, path: str = "node") -> dict:
     """Run the 16 paper runs for seeds ``0..seeds-1``; write ``out/report.json``.
 
     Parameters
@@ -175,6 +204,10 @@ def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = T
     address : str, optional
         With ``engine="ray"``: a running cluster (default: a local Ray started
         and stopped here).
+    path : str
+        In process without recordings: ``node`` (default, every run through
+        the nodes) or ``batch`` (the seeds of each cell in lock-step; ISEs equal
+        to rounding, the same tables).
 
     Returns
     -------
@@ -185,6 +218,10 @@ def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = T
         raise ValueError(f"--transport: expected one of {', '.join(TRANSPORTS)}, got {transport!r}")
     if engine not in ENGINES:
         raise ValueError(f"--engine: unknown engine {engine!r}; valid engines: {', '.join(ENGINES)}")
+    if path not in PATHS:
+        raise ValueError(f"--path: expected one of {', '.join(PATHS)}, got {path!r}")
+    if path == "batch" and (transport != "inproc" or record):
+        raise ValueError("--path batch: only with --transport inproc --no-record (the batch path makes no recordings)")
     if engine != "local" and transport != "inproc":
         raise ValueError(f"--engine {engine}: only with --transport inproc (the zenoh transport runs its own service stacks)")
     scenarios = paper_scenarios(range(seeds))
@@ -194,14 +231,16 @@ def reproduce(seeds: int, out: Path, jobs: int | None = None, progress: bool = T
     if rec_dir is not None:
         rec_dir.mkdir(parents=True, exist_ok=True)
     with _progress(len(scenarios), progress) as bar:
-        if transport == "inproc":
+        if path == "batch":
+            rows = _reproduce_batch(scenarios, jobs, bar, engine, address)
+        elif transport == "inproc":
             rows = _reproduce_inproc(scenarios, out, rec_dir, jobs, bar, rrd_all, engine, address)
         else:
             rows = _reproduce_zenoh(scenarios, out, rec_dir, jobs, bar)
     report = {
         "runs": rows,
         "theory": theory_block(),
-        "config": {"seeds": seeds, "transport": transport, "clock": "virtual",
+        "config": {"seeds": seeds, "transport": transport, "clock": "virtual", **({"path": path} if path != "node" else {}),
                    "n_samples": scenarios[0].n_samples if scenarios else 0,
                    "bitrate": scenarios[0].bitrate if scenarios else None},
     }

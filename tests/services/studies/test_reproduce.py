@@ -98,3 +98,15 @@ def test_in_process_rows_are_the_same_on_ray(tmp_path):
     assert (tmp_path / "ray" / "report.json").read_bytes() == (tmp_path / "local" / "report.json").read_bytes()
     with pytest.raises(ValueError, match="only with --transport inproc"):
         reproduce(1, tmp_path / "z", transport="zenoh", engine="ray")
+
+
+def test_the_batch_path_prints_the_same_tables(tmp_path):
+    node = reproduce(2, tmp_path / "node", jobs=1, progress=False, transport="inproc", record=False)
+    batch = reproduce(2, tmp_path / "batch", jobs=1, progress=False, transport="inproc", record=False, path="batch")
+    assert batch["summary_text"] == node["summary_text"]
+    for a, b in zip(batch["runs"], node["runs"]):
+        assert a["diverged"] == b["diverged"] and a["singular_designs"] == b["singular_designs"]
+        if not b["diverged"]:
+            assert a["ise"] == pytest.approx(b["ise"], rel=1e-9)
+    with pytest.raises(ValueError, match="--no-record"):
+        reproduce(1, tmp_path / "rec", transport="inproc", record=True, path="batch")
