@@ -21,7 +21,7 @@ What lands in the output folder:
     on the engine, the number of workers, the order runs finished in or on
     resuming: byte for byte the same table;
 ``timings.json``
-    wall time, seconds per run and the engine's details.
+    wall time, wall and CPU seconds per run, peak memory and the engine's details.
 
 Each run is deterministic (seeded by its scenario), so the table is a pure
 function of the spec. When ``h`` is set and neither ``n_samples`` nor
@@ -376,12 +376,13 @@ def run_one(base: dict, params: dict) -> dict:
 
 
 def _run_node(base: dict, index: int, params: dict, host: str) -> dict:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         rec = run_one(base, params)
     except Exception as exc:  # a failed run is reported, it does not stop the campaign
         rec = _error(exc)
-    rec.update({"run": index, "seconds": time.perf_counter() - t0, "host": host})
+    rec.update({"run": index, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0,
+                "host": host})
     return rec
 
 
@@ -399,7 +400,7 @@ def run_chunk(task: tuple) -> list[dict]:
     host = f"{socket.gethostname()}:{os.getpid()}"
     if path == "node":
         return [_run_node(base, i, p, host) for i, p in items]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     built, out = [], {}
     for index, params in items:
         try:
@@ -417,8 +418,9 @@ def run_chunk(task: tuple) -> list[dict]:
         except Exception as exc:
             out[index] = _error(exc)
     per = (time.perf_counter() - t0) / max(1, len(covered))
+    cpu = (time.process_time() - c0) / max(1, len(covered))
     for (index, *_), _log in covered:
-        out[index].update({"run": index, "seconds": per, "host": host})
+        out[index].update({"run": index, "seconds": per, "cpu_seconds": cpu, "host": host})
     for (index, params, _sc, _w), log in zip(built, logs):
         if log is None:
             out[index] = _run_node(base, index, params, host)
@@ -583,6 +585,7 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
     records = tuple({**lost, **done}[i] for i in sorted(set(done) | set(lost)))
     table_path = results_table(spec, records, out / f"results.{table}", table)
     secs = [r["seconds"] for r in records if "seconds" in r]
+    cpus = [r["cpu_seconds"] for r in records if "cpu_seconds" in r]
     hosts: dict[str, int] = {}
     for r in records:
         host = str(r.get("host", "?")).rsplit(":", 1)[0]
@@ -593,7 +596,8 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
         "node_path_runs": sum(1 for r in records if r.get("path") == "node"),
         "run_s_median": statistics.median(secs) if secs else None,
         "run_s_mean": statistics.fmean(secs) if secs else None,
-        "run_s_total": math.fsum(secs), "runs_by_host": hosts,
+        "run_s_total": math.fsum(secs), "run_cpu_s_mean": statistics.fmean(cpus) if cpus else None,
+        "runs_by_host": hosts,
         # peak resident memory (MB) of this process and of the largest local worker process that ended
         "rss_peak_mb": {"driver": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                         "local_workers": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024},

@@ -8,7 +8,9 @@ engine ran it and on how many workers.
 
 ``local``
     ``workers`` ``spawn`` processes of this machine (one: in this process, no
-    pool at all).
+    pool at all). Each worker's BLAS and OpenMP get one thread (as Ray gives
+    its tasks): several multi-threaded workers on a few cores spend their time
+    spinning against each other.
 ``ray``
     the tasks of an existing Ray cluster (``address``: ``"auto"`` or
     ``"HOST:6379"``, what ``ray start --head`` prints), or of a local Ray
@@ -28,7 +30,10 @@ import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 
-__all__ = ["TaskError", "LocalEngine", "RayEngine", "ENGINES", "engine"]
+__all__ = ["TaskError", "LocalEngine", "RayEngine", "ENGINES", "engine", "SINGLE_THREAD_ENV"]
+
+#: What a local worker process gets in its environment unless already set.
+SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 class TaskError(RuntimeError):
@@ -57,9 +62,13 @@ class LocalEngine:
         if self.workers < 1:
             raise ValueError(f"--workers: expected at least 1, got {workers}")
         self._pool = None
+        self._env: dict = {}
 
     def __enter__(self) -> "LocalEngine":
         if self.workers > 1:
+            # the workers inherit this while the pool lives (they start on demand); restored on exit
+            self._env = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV if k not in os.environ}
+            os.environ.update({k: SINGLE_THREAD_ENV[k] for k in self._env})
             self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"))
         return self
 
@@ -67,6 +76,9 @@ class LocalEngine:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        for k in self._env:
+            os.environ.pop(k, None)
+        self._env = {}
 
     def details(self) -> dict:
         """What ran the tasks (for the timings file, never for the results)."""

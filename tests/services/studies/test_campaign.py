@@ -142,3 +142,25 @@ def test_the_command_line_campaign_writes_its_table_and_plot(tmp_path):
     r = _cli("--plants", "second", "--models", "2", "--vary", "delay.bound=0,1", "--seeds", "2", "--jobs", "1",
              "--out", str(out), "--quiet", "--resume")
     assert r.returncode == 0 and "4 read back" in r.stdout
+
+
+def test_local_workers_get_one_blas_thread_and_the_environment_is_restored(monkeypatch):
+    from jitterloop.services.studies.engines import SINGLE_THREAD_ENV, engine
+
+    for k in SINGLE_THREAD_ENV:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "4")  # a user's own setting is kept
+    with engine("local", workers=2) as e:
+        got = dict(e.imap(_thread_env, [None]))[0]
+    assert got == {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "4"}
+    import os
+
+    assert "OMP_NUM_THREADS" not in os.environ and os.environ["MKL_NUM_THREADS"] == "4"
+
+
+def _thread_env(_):
+    import os
+
+    from jitterloop.services.studies.engines import SINGLE_THREAD_ENV
+
+    return {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
