@@ -62,7 +62,8 @@ COMMAND_HELP: dict[str, str] = {
     "bench": "benchmarks: medians and ratios against the in-process baseline",
     "diagnose": "locate and name the physics a nominal model leaves out, model it, show the fit improve",
     "make-cases": "write seeded concealed-effect data sets (data.csv, model.toml, truth.json per case)",
-    "sweep": "ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants",
+    "sweep": "ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants; "
+             "or a campaign over any scenario field (--vary), locally or on Ray",
     "report": "write RUN_DIR/report.md: Tables 1-5 beside the paper, figures 3-12, ISE box plots",
     "view": "open a Rerun recording (.rrd) in the Rerun viewer",
     "analyze": "ISE, parameters and their convergence from one MCAP recording",

@@ -68,7 +68,7 @@ def register(subparsers) -> None:
                    help="with --transport inproc --no-record: node = every run through the nodes (default), batch = "
                         "the seeds of each cell in lock-step (numpy across runs: same tables, ISEs equal to rounding)")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown report and figures at the end")
-    p.add_argument("--jobs", "--workers", dest="jobs", type=positive_int, default=None,
+    p.add_argument("--jobs", type=positive_int, default=None,
                    help="parallel workers or service stacks (default: one per core)")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="inproc only: where the runs execute, local worker processes (default) or ray")

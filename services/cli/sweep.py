@@ -108,7 +108,7 @@ def _cmd_sweep(args) -> int:
     if not 0.0 <= args.period_bound <= 1.0:
         raise CliError(f"--period-bound: expected a fraction of h in [0, 1], got {args.period_bound}")
     if args.jobs is not None and args.jobs < 1:
-        raise CliError(f"--workers: expected at least 1, got {args.jobs}")
+        raise CliError(f"--jobs: expected at least 1, got {args.jobs}")
     if args.address is not None and args.engine != "ray":
         raise CliError("--address: only with --engine ray")
     try:
@@ -190,7 +190,7 @@ def register(subparsers) -> None:
     p.add_argument("--address", default=None,
                    help="with --engine ray: a running cluster (auto, HOST:6379 or ray://HOST:10001); "
                         "default: a local Ray started and stopped here")
-    p.add_argument("--jobs", "--workers", dest="jobs", type=positive_int, default=None,
+    p.add_argument("--jobs", type=positive_int, default=None,
                    help="worker processes, or the CPUs of a local Ray (default: one per core)")
     p.add_argument("--path", choices=("batch", "node"), default="batch",
                    help="batch: the seeds of each point in lock-step (numpy across runs; the node path where the bus "

@@ -60,7 +60,7 @@ class LocalEngine:
             raise ValueError("--address: only the ray engine connects to a cluster")
         self.workers = int(workers or os.cpu_count() or 1)
         if self.workers < 1:
-            raise ValueError(f"--workers: expected at least 1, got {workers}")
+            raise ValueError(f"--jobs: expected at least 1 worker, got {workers}")
         self._pool = None
         self._env: dict = {}
 
@@ -135,7 +135,7 @@ class RayEngine:
     def __init__(self, workers: int | None = None, address: str | None = None):
         self.workers = None if workers is None else int(workers)
         if self.workers is not None and self.workers < 1:
-            raise ValueError(f"--workers: expected at least 1, got {workers}")
+            raise ValueError(f"--jobs: expected at least 1 worker, got {workers}")
         self.address = address
         self._ray = None
         self._remote = {}
