@@ -39,7 +39,9 @@ import json
 import math
 import os
 import resource
+import signal
 import socket
+import threading
 import statistics
 import sys
 import time
@@ -560,6 +562,30 @@ def run_campaign(spec: CampaignSpec, out: Path, engine: str = "local", workers: 
     todo = [i for i in range(len(spec.points)) if i not in done]
     t0 = time.perf_counter()
     failed = sum(1 for r in done.values() if r.get("error"))
+    with _terminate_as_interrupt():
+        return _run(spec, out, engine, workers, address, progress, table, chunk, log_path, done, resumed, todo, t0,
+                    failed)
+
+
+class _terminate_as_interrupt:
+    """SIGTERM ends the campaign like Ctrl-C: workers stopped, ``runs.jsonl`` closed, resumable."""
+
+    def __enter__(self):
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGTERM, self._raise)
+        return self
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGTERM, self._old)
+
+
+def _run(spec, out, engine, workers, address, progress, table, chunk, log_path, done, resumed, todo, t0, failed):
     lost: dict[int, dict] = {}
     with make_engine(engine, workers, address) as eng:
         details = eng.details()

@@ -164,3 +164,30 @@ def _thread_env(_):
     from jitterloop.services.studies.engines import SINGLE_THREAD_ENV
 
     return {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+
+
+def test_a_terminated_campaign_stops_cleanly_and_resumes(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "t"
+    args = [sys.executable, "-m", "jitterloop", "sweep", "--plants", "second", "--models", "1", "--vary",
+            "delay.bound=0.5,1", "--seeds", "30", "--path", "node", "--jobs", "1", "--quiet", "--out", str(out)]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "runs.jsonl"
+    deadline = time.monotonic() + 120
+    while not (log.exists() and log.read_text().count("\n") >= 1) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no run finished"
+        time.sleep(0.05)  # polling a file the child writes (not a wait for time to pass in the loop)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the campaign finished before the signal")
+    assert proc.returncode == 130 and "interrupted" in err
+    written = log.read_text().count("\n")
+    r = subprocess.run(args + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and f"({written} read back)" in r.stdout
+    spec = grid([parse_vary("plant=second"), parse_vary("model=1"), parse_vary("delay.bound=0.5,1")], range(30),
+                {"delay": "uniform"}, "node")
+    ref = run_campaign(spec, tmp_path / "ref", "local", workers=1, progress=False)
+    assert (out / "results.csv").read_bytes() == ref.table.read_bytes()
