@@ -147,20 +147,22 @@ def bench_inproc100batch(quick: bool) -> dict:
 
 
 def bench_campaign(quick: bool) -> dict:
-    seeds = 2 if quick else 12
+    seeds = 4 if quick else 12
     spec = grid([parse_vary("plant=second"), parse_vary("model=1,2"), parse_vary("delay.bound=0:1:0.1"),
                  parse_vary("h=0.111:0.333:0.037")], range(seeds), {"delay": "uniform"})
     res = {"runs": len(spec.points)}
-    for engine in ("local", "ray"):
-        for workers in (1, 2):
-            with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+    cpu = []
+    with tempfile.TemporaryDirectory(prefix="jitterloop-bench-") as d:
+        run_campaign(spec, Path(d) / "warm", "local", workers=1, progress=False)  # caches and imports
+        for engine in ("local", "ray"):
+            for workers in (1, 2):
                 t0 = time.perf_counter()
-                run_campaign(spec, Path(d) / "c", engine, workers=workers, progress=False)
-                wall = time.perf_counter() - t0
-            res[f"{engine}{workers}_s"] = wall
-    per_run = res["local1_s"] / len(spec.points)
-    res.update({"per_run_ms": 1e3 * per_run, "projected_10k_local1_s": per_run * 10_000,
-                "projected_10k_per_machine_of_2_cores_s": per_run * 10_000 / 2})
+                done = run_campaign(spec, Path(d) / f"{engine}{workers}", engine, workers=workers, progress=False)
+                res[f"{engine}{workers}_s"] = time.perf_counter() - t0
+                cpu.append(json.loads(done.timings.read_text())["run_cpu_s_mean"])
+    per_run = statistics.median(cpu)  # CPU seconds a run: what a free core would take
+    res.update({"per_run_cpu_ms": 1e3 * per_run, "projected_10k_one_core_s": per_run * 10_000,
+                "projected_10k_on_n_machines_of_c_cores_s": f"{per_run * 10_000:.1f} / (N C)"})
     return res
 
 
