@@ -24,6 +24,8 @@ def _cmd_reproduce(args) -> int:
         raise CliError(f"--engine {args.engine}: only with --transport inproc (the zenoh transport runs its own service stacks)")
     if args.address is not None and args.engine != "ray":
         raise CliError("--address: only with --engine ray")
+    if args.path is None:  # unrecorded in-process runs take the batch path; recorded runs go through the nodes
+        args.path = "batch" if args.transport == "inproc" and args.no_record else "node"
     if args.path == "batch" and (args.transport != "inproc" or not args.no_record):
         raise CliError("--path batch: only with --transport inproc --no-record (the batch path makes no recordings)")
     out = fresh_dir(args.out or default_out("reproduce"))
@@ -64,9 +66,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-record", action="store_true", help="inproc only: write no recordings (and no Markdown report)")
     p.add_argument("--rrd-all", action="store_true",
                    help="inproc only: a Rerun .rrd for every run (default: for seed 0; every run has its MCAP)")
-    p.add_argument("--path", choices=("node", "batch"), default="node",
-                   help="with --transport inproc --no-record: node = every run through the nodes (default), batch = "
-                        "the seeds of each cell in lock-step (numpy across runs: same tables, ISEs equal to rounding)")
+    p.add_argument("--path", choices=("node", "batch"), default=None,
+                   help="node = every run through the nodes (the default, and the only path that records); batch = "
+                        "the seeds of each cell in lock-step, numpy across runs (same tables, ISEs equal to the node "
+                        "path within 1e-9): the default of --transport inproc --no-record")
     p.add_argument("--no-report", action="store_true", help="skip the Markdown report and figures at the end")
     p.add_argument("--jobs", type=positive_int, default=None,
                    help="parallel workers or service stacks (default: one per core)")

@@ -110,3 +110,19 @@ def test_the_batch_path_prints_the_same_tables(tmp_path):
             assert a["ise"] == pytest.approx(b["ise"], rel=1e-9)
     with pytest.raises(ValueError, match="--no-record"):
         reproduce(1, tmp_path / "rec", transport="inproc", record=True, path="batch")
+
+
+def test_the_command_line_takes_the_batch_path_when_nothing_is_recorded(tmp_path):
+    """``--no-record`` in process defaults to the batch path; recorded runs keep the node path."""
+    import json
+
+    from jitterloop.services.cli import main
+
+    assert main(["reproduce", "--seeds", "1", "--transport", "inproc", "--no-record", "--quiet", "--no-report",
+                 "--jobs", "1", "--out", str(tmp_path / "a")]) == 0
+    assert json.loads((tmp_path / "a" / "report.json").read_text())["config"]["path"] == "batch"
+    assert main(["reproduce", "--seeds", "1", "--transport", "inproc", "--no-record", "--path", "node", "--quiet",
+                 "--no-report", "--jobs", "1", "--out", str(tmp_path / "b")]) == 0
+    assert "path" not in json.loads((tmp_path / "b" / "report.json").read_text())["config"]
+    assert main(["reproduce", "--seeds", "1", "--transport", "inproc", "--path", "batch", "--out",
+                 str(tmp_path / "c")]) == 2
