@@ -6,11 +6,13 @@ the router authenticates every session by user name and password
 (``transport/auth/usrpwd``: a ``dictionary_file`` of ``user:password``
 lines on the router, ``user``/``password`` on each client; a session without
 valid credentials cannot connect at all) and applies an ``access_control``
-policy on ingress: only user ``sensor`` may ``put`` on the sample key
-``P/port/sensor/tx`` and only user ``controller`` on the actuation key
-``P/port/controller/tx`` (every other user is denied there; everything else is
-allowed, so clock, telemetry and liveliness traffic is unchanged). A denied
-put is dropped by the router: subscribers never see it.
+policy that denies by default: each login may publish exactly the keys its
+service publishes and subscribe to exactly the keys it reads
+(:func:`key_table`, the README's Protocol table): the clock's control plane
+only the coordinator publishes, each host only its own report and telemetry,
+only the recorder reads telemetry; wildcard puts, queries and keys outside
+the table are refused. A denied message is dropped by the router:
+subscribers never see it.
 
 Each service logs in under its own name. With one credentials file shared by
 every container, a compromised service could read another's password: give
@@ -42,15 +44,19 @@ from jitterloop.protocol.keys import LoopKeys
 from jitterloop.protocol.secoc import SecOC, load_key
 
 from jitterloop.services.loop.options import NodeOptions
+from jitterloop.services.loop.scenario import LINKS
 from jitterloop.services.runtime.checkpoint import NodeCheckpoint
-from jitterloop.services.runtime.distributed import make_factory, node_kinds
+from jitterloop.services.runtime.distributed import NODE_NAMES, make_factory, node_kinds
 
-__all__ = ["SecurityConfig", "acl_config", "router_cfg", "client_cfg", "read_credentials", "write_credentials",
-           "write_key_file", "secoc_from_config", "node_options", "configured_factory", "configured_checkpoint",
-           "PROTECTED_KEYS"]
+__all__ = ["SecurityConfig", "acl_config", "key_table", "COORDINATOR", "RECORDER", "router_cfg", "client_cfg",
+           "read_credentials", "write_credentials", "write_key_file", "secoc_from_config", "node_options",
+           "configured_factory", "configured_checkpoint", "PROTECTED_KEYS"]
 
-#: ``(node, port)`` of each protected key and the only user that may put on it.
+#: ``(node, port)`` of the two frame keys toward the bus and the only user that may put on each (every
+#: other key has its one publisher too: :func:`key_table`).
 PROTECTED_KEYS = {("sensor", "tx"): "sensor", ("controller", "tx"): "controller"}
+#: The logins of the two services that are no node host.
+COORDINATOR, RECORDER = "coordinator", "recorder"
 
 
 @dataclass(frozen=True)
@@ -81,20 +87,119 @@ class SecurityConfig:
     checkpoint_dir: str | None = None
 
 
+def key_table(prefix: str) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
+    """Every key of the protocol with the logins that may publish and subscribe.
+
+    Parameters
+    ----------
+    prefix : str
+        The loop's key prefix.
+
+    Returns
+    -------
+    list of (key_expr, publishers, subscribers)
+        One row per key of the README's Protocol table: a port key for each
+        link (its source node publishes, its destination subscribes), each
+        node's telemetry (the node publishes, only the recorder subscribes),
+        the clock's control plane (only the coordinator publishes setup and
+        grants; each host publishes only its own report, which only the
+        coordinator reads). A subscriber's row holds the key expression it
+        declares (the coordinator and the recorder declare ``*`` over the
+        node chunk).
+
+    Examples
+    --------
+    >>> rows = {k: (p, s) for k, p, s in key_table("jl")}
+    >>> rows["jl/port/sensor/tx"]
+    (('sensor',), ('bus',))
+    >>> rows["jl/clock/setup"][0]
+    ('coordinator',)
+    """
+    keys = LoopKeys(prefix)
+    hosts = NODE_NAMES
+    rows: dict[str, tuple[set, set]] = {}
+
+    def add(key, pubs, subs):
+        p, s = rows.setdefault(key, (set(), set()))
+        p.update(pubs)
+        s.update(subs)
+
+    for link in LINKS:
+        src, dst = (part.strip() for part in link.split("->"))
+        (src_node, src_port), (dst_node, _) = src.split("."), dst.split(".")
+        add(keys.port(src_node, src_port), [src_node], [dst_node])
+    for node in hosts:
+        add(keys.telemetry(node), [node], [])
+        add(keys.grant_to(node), [COORDINATOR], [node])
+    add(keys.telemetry_all, [], [RECORDER])
+    add(keys.setup, [COORDINATOR], list(hosts) + [RECORDER])
+    add(keys.grant, [COORDINATOR], hosts)
+    for node in hosts + (RECORDER,):
+        add(keys.report(node), [node], [])
+    add(keys.report_all, [], [COORDINATOR])
+    return [(k, tuple(sorted(p)), tuple(sorted(s))) for k, (p, s) in sorted(rows.items())]
+
+
 def acl_config(prefix: str, users) -> dict:
-    """The router's ``access_control`` section for a loop under ``prefix``."""
+    """The router's ``access_control`` section for a loop under ``prefix``: deny by default.
+
+    Every login is allowed exactly what :func:`key_table` gives it: ``put``
+    (ingress) on the keys it publishes, ``declare_subscriber`` (ingress) on
+    the key expressions it subscribes to and the ``put`` s on them (egress),
+    its own liveliness token ``P/alive/{user}``. Everyone may see
+    subscriber declarations under the prefix (egress; a publisher learns
+    whether anyone listens), nothing else. Everything not allowed is denied:
+    another login's keys, wildcard puts (a put on ``P/port/sensor/*`` is not
+    included in any allowed key), queries, queryables, deletes and any key
+    outside the table. Zenoh allows a message when an allowed key expression
+    *includes* its key.
+
+    Parameters
+    ----------
+    prefix : str
+        The loop's key prefix.
+    users : iterable of str
+        Every login the router knows (the credentials file's user names);
+        one that is no service of the loop gets nothing.
+
+    Returns
+    -------
+    dict
+        ``{"enabled", "default_permission": "deny", "rules", "subjects", "policies"}``.
+    """
     users = sorted(set(users))
-    rules, subjects, policies = [], [], []
-    for (node, port), owner in sorted(PROTECTED_KEYS.items()):
-        others = [u for u in users if u != owner]
-        if not others:
-            continue
-        rid, sid = f"deny-put-{node}-{port}", f"not-{owner}"
-        rules.append({"id": rid, "permission": "deny", "flows": ["ingress"], "messages": ["put", "delete"],
-                      "key_exprs": [LoopKeys(prefix).port(node, port)]})
-        subjects.append({"id": sid, "usernames": others})
-        policies.append({"rules": [rid], "subjects": [sid]})
-    return {"enabled": True, "default_permission": "allow", "rules": rules, "subjects": subjects,
+    keys = LoopKeys(prefix)
+    pubs: dict[str, list[str]] = {u: [] for u in users}
+    subs: dict[str, list[str]] = {u: [] for u in users}
+    for key, publishers, subscribers in key_table(prefix):
+        for u in publishers:
+            if u in pubs:
+                pubs[u].append(key)
+        for u in subscribers:
+            if u in subs:
+                subs[u].append(key)
+    rules = [{"id": "see-subscribers", "permission": "allow", "flows": ["egress"],
+              "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_token"],
+              "key_exprs": [f"{prefix}/**"]}]
+    subjects, policies = [], []
+    for u in users:
+        mine = []
+        if pubs[u]:
+            mine.append({"id": f"put-{u}", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+                         "key_exprs": pubs[u]})
+        if subs[u]:
+            mine.append({"id": f"sub-{u}", "permission": "allow", "flows": ["ingress"],
+                         "messages": ["declare_subscriber"], "key_exprs": subs[u]})
+            mine.append({"id": f"recv-{u}", "permission": "allow", "flows": ["egress"], "messages": ["put"],
+                         "key_exprs": subs[u]})
+        if u in NODE_NAMES or u == RECORDER:
+            mine.append({"id": f"alive-{u}", "permission": "allow", "flows": ["ingress"],
+                         "messages": ["liveliness_token"], "key_exprs": [keys.alive(u)]})
+        rules.extend(mine)
+        subjects.append({"id": f"user-{u}", "usernames": [u]})
+        policies.append({"id": f"policy-{u}", "rules": ["see-subscribers"] + [r["id"] for r in mine],
+                         "subjects": [f"user-{u}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
 

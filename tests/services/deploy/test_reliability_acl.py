@@ -29,8 +29,8 @@ def test_foreign_puts_on_the_protected_keys_are_dropped(tmp_path):
             if s.payload.to_bytes() == b"end":
                 ev.set()
 
-        sub = bus.declare_subscriber("P/**", on)
-        for who in ("sensor", "controller", "plant"):
+        subs = [bus.declare_subscriber(k, on) for k in ("P/port/controller/tx", "P/port/sensor/tx")]
+        for who in ("sensor", "plant", "controller"):
             s = client(who)
             sessions.append(s)
             for key in ("P/port/controller/tx", "P/port/sensor/tx"):
@@ -41,21 +41,32 @@ def test_foreign_puts_on_the_protected_keys_are_dropped(tmp_path):
         for cfg in ((), ('transport/auth/usrpwd/user:"controller"', 'transport/auth/usrpwd/password:"guess"')):
             with pytest.raises(Exception):
                 zenoh.open(zenoh_config(SessionOptions("client", (ep,), (), cfg)))
-        sessions[-1].put("P/end", "end")  # the plant's, after its refused puts (one session: in order)
+        sessions[-1].put("P/port/controller/tx", "end")  # the controller's, after its refused put (in order)
         assert ev.wait(10)
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
     finally:
         for s in sessions:
             s.close()
         router.close()
     by_key = {k: sorted(v for kk, v in got if kk == k) for k in ("P/port/controller/tx", "P/port/sensor/tx")}
-    assert by_key == {"P/port/controller/tx": ["controller"], "P/port/sensor/tx": ["sensor"]}
+    assert by_key == {"P/port/controller/tx": ["controller", "end"], "P/port/sensor/tx": ["sensor"]}
 
 
-def test_acl_names_every_other_user():
-    acl = acl_config("jl", USERS)
-    assert acl["default_permission"] == "allow"
-    subj = {s["id"]: set(s["usernames"]) for s in acl["subjects"]}
-    assert subj["not-controller"] == set(USERS) - {"controller"}
-    assert {r["key_exprs"][0] for r in acl["rules"]} == {"jl/port/controller/tx", "jl/port/sensor/tx"}
+def test_acl_denies_by_default_and_gives_each_login_only_its_keys():
+    acl = acl_config("jl", USERS + ("router",))
+    assert acl["default_permission"] == "deny"
+    rules = {r["id"]: r for r in acl["rules"]}
+    puts = {p["subjects"][0][5:]: sorted(k for rid in p["rules"] if rid.startswith("put-")
+                                         for k in rules[rid]["key_exprs"]) for p in acl["policies"]}
+    assert puts["sensor"] == ["jl/clock/report/sensor", "jl/port/sensor/read", "jl/port/sensor/tx",
+                              "jl/telemetry/sensor"]
+    assert puts["coordinator"] == ["jl/clock/grant"] + [f"jl/clock/grant/{n}" for n in
+                                                        ("actuator", "bus", "controller", "plant", "sensor")] \
+        + ["jl/clock/setup"]
+    assert puts["router"] == []  # a login that is no service of the loop gets nothing
+    subs = {p["subjects"][0][5:]: [k for rid in p["rules"] if rid.startswith("sub-") for k in rules[rid]["key_exprs"]]
+            for p in acl["policies"]}
+    assert [u for u, keys in subs.items() if "jl/telemetry/*" in keys] == ["recorder"]
+    assert all("*" not in k for rid, r in rules.items() if rid.startswith("put-") for k in r["key_exprs"])
     json.dumps(acl)

@@ -1,0 +1,177 @@
+"""Issue 15's attacks against a real router with real logins (deny-by-default access control).
+
+Every service runs in its own client session in this process, logged in under its own name to a
+Python router that applies :func:`jitterloop.services.deploy.access_control.acl_config`, as compose
+runs them (the coordinator and the recorder included). An attacker logs in with another service's
+ordinary login and keeps injecting while a virtual-clock run goes on. The run must end with every
+node in the very state of the fault-free in-process run (bit-identical: nothing reached a node), the
+recorder's file inside its folder and readable, and every service still serving the next run.
+"""
+
+import json
+import math
+import threading
+
+import pytest
+import zenoh
+
+from jitterloop.analysis.recording import read_recording
+from jitterloop.protocol.keys import LoopKeys
+from jitterloop.services.deploy.access_control import SecurityConfig, client_cfg, router_cfg, write_credentials
+from jitterloop.services.deploy.service import RecorderService, run_campaign
+from jitterloop.services.loop.scenario import LINKS, Scenario, build_loop
+from jitterloop.services.nodes.node import state_digest
+from jitterloop.services.runtime.distributed import NODE_NAMES, make_factory, node_kinds, node_ports
+from jitterloop.services.runtime.inproc import InProcessRuntime
+from jitterloop.services.runtime.wire import dumps
+from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost
+
+USERS = NODE_NAMES + ("recorder", "coordinator")
+PREFIX = "atk"
+K = LoopKeys(PREFIX)
+SCENARIO = Scenario("first", "rd75", 2, 0, n_samples=50)
+
+
+def _envelope(run, msg, t=0.0, r=0, src="plant", seq=0):
+    return dumps({"run": run, "t": t, "r": r, "src": src, "prio": 0, "seq": seq, "msg": msg})
+
+
+#: attack number -> (login, [(key, payload)]) as in issue 15's table; ``{run}`` is filled in.
+def _attacks(run):
+    return {
+        1: ("recorder", [(K.port("plant", "y"), _envelope(run, {"type": "output", "k": k, "y": 3.0}, t=k * 2.8))
+                         for k in range(30, 50)]),
+        2: ("bus", [(K.port("actuator", "u"), _envelope(run, {"type": "applied", "k": 3, "u": u}, src="actuator"))
+                    for u in (1e9, 1e9, 1e9, float("nan"))]),
+        3: ("plant", [(K.setup, bytes(range(14)))]),
+        4: ("sensor", [(K.grant, dumps({"op": "stop", "run": run}))]),
+        5: ("bus", [(K.report("sensor"), dumps({"op": "error", "node": "sensor", "error": "forged"}))]),
+        6: ("sensor", [(K.port("plant", "y"), _envelope(run, {"type": "read", "k": 4})),
+                       (K.telemetry("x"), b"\xff\x00garbage"), (K.telemetry("controller"), b"\xff")]),
+        7: ("plant", [(K.setup, dumps({"op": "setup", "run": run + 1, "recording": rec,
+                                       "scenario": {"plant": "first", "delay": "ref", "model": 1}}))
+                      for rec in ("../../../x/evil", "/tmp/evil-abs")]),
+        9: ("bus", [(f"{PREFIX}/port/sensor/*", _envelope(run, {"type": "read", "k": 1})),
+                    (f"{PREFIX}/port/*/tx", _envelope(run, {"type": "read", "k": 1})),
+                    (f"{PREFIX}/**", dumps({"op": "stop", "run": run}))]),
+    }
+
+
+class Stack:
+    """Router + every service as a logged-in client; ``run()`` runs one campaign of scenarios."""
+
+    def __init__(self, tmp_path):
+        self.creds = write_credentials(tmp_path / "users.txt", USERS)
+        self.sec = SecurityConfig(credentials=str(self.creds))
+        self.ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.out = tmp_path / "rec"
+        self.router = zenoh.open(zenoh_config(SessionOptions("router", (), (self.ep,), router_cfg(self.sec, PREFIX))))
+        self.sessions = []
+        self.errors = []
+        ports = node_ports()
+        self.hosts = [NodeHost(n, self.login(n), K, LINKS, make_factory(n), ports[n]) for n in NODE_NAMES]
+        self.recorder = RecorderService(self.login("recorder"), K, self.out)
+        self.coord = Coordinator(self.login("coordinator"), K, node_kinds(), LINKS, observers=("recorder",))
+        for h in self.hosts:
+            h.wait_ready()
+        self.recorder.wait_ready()
+        self.threads = [threading.Thread(target=self._serve, args=(s,), daemon=True)
+                        for s in self.hosts + [self.recorder]]
+        for t in self.threads:
+            t.start()
+        self.coord.wait_hosts(timeout=30)
+
+    def login(self, who):
+        s = zenoh.open(zenoh_config(SessionOptions("client", (self.ep,), (), client_cfg(self.sec, who))))
+        self.sessions.append(s)
+        return s
+
+    def _serve(self, service):
+        try:
+            service.serve()
+        except BaseException as exc:  # noqa: BLE001 - the test reports it
+            self.errors.append((getattr(service, "name", "recorder"), exc))
+
+    def run(self, scenarios, indices):
+        return run_campaign(self.coord, K, scenarios, "virtual", 1.0, indices=indices)
+
+    def close(self):
+        self.coord.exit()
+        for t in self.threads:
+            t.join(timeout=10)
+        alive = [t for t in self.threads if t.is_alive()]
+        self.coord.close()
+        for h in self.hosts:
+            h.close()
+        self.recorder.close()
+        for s in self.sessions:
+            s.close()
+        self.router.close()
+        return alive
+
+
+@pytest.fixture
+def stack(tmp_path):
+    st = Stack(tmp_path)
+    yield st
+    assert not st.close(), "a service did not leave on exit"
+    assert not st.errors, st.errors
+
+
+@pytest.fixture(scope="module")
+def reference():
+    rt = InProcessRuntime(build_loop(SCENARIO)).run()
+    return {name: state_digest(node.state) for name, node in rt.wiring.nodes.items()}
+
+
+@pytest.mark.parametrize("attack", [1, 2, 3, 4, 5, 6, 7, 9])
+def test_attack_is_refused_and_the_loop_is_untouched(stack, reference, attack):
+    """Run 0 under attack, run 1 after it on the same services: both equal the fault-free run."""
+    login, puts = _attacks(0)[attack]
+    attacker = stack.login(login)
+    stop = threading.Event()
+    sent = {"n": 0}
+    finals = []
+
+    def inject():
+        while not stop.is_set() and sent["n"] < 2000:
+            for key, payload in puts:
+                attacker.put(key, payload)
+                sent["n"] += 1
+            stop.wait(0.002)
+
+    def on_run(run, scenario, rec):
+        stop.set()
+        finals.append(stack.coord.finals)
+
+    t = threading.Thread(target=inject, daemon=True)
+    t.start()
+    try:
+        recs = run_campaign(stack.coord, K, [SCENARIO, SCENARIO], "virtual", 1.0, on_run=on_run)
+    finally:
+        stop.set()
+        t.join(timeout=10)
+    assert sent["n"] > 0
+    assert not stack.errors, stack.errors
+    assert all(th.is_alive() for th in stack.threads), "a service stopped serving"
+    for run, fin in enumerate(finals):
+        for name in NODE_NAMES:
+            assert fin[name]["state"] == reference[name], f"attack {attack}, run {run}: {name} deviates"
+    for rec in recs:  # the recordings are where they belong and read back whole
+        assert rec["mcap"].startswith(str(stack.out)) and rec["missing"] == 0
+        assert read_recording(rec["mcap"]).metadata
+    assert not [p for p in stack.out.parent.parent.rglob("evil*")]
+
+
+def test_telemetry_is_readable_only_by_the_recorder(stack):
+    """A non-recorder login subscribing to telemetry (or to everything) gets nothing of a run."""
+    got = []
+    spies = [stack.login(who) for who in ("bus", "plant")]
+    subs = [spies[0].declare_subscriber(K.telemetry_all, lambda s: got.append(str(s.key_expr))),
+            spies[1].declare_subscriber(f"{PREFIX}/**", lambda s: got.append(str(s.key_expr)))]
+    [rec] = stack.run([SCENARIO], [0])
+    for s in subs:
+        s.undeclare()
+    assert rec["records"] > 0
+    assert not [k for k in got if "/telemetry/" in k or "/clock/" in k], got[:5]
