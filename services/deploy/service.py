@@ -11,6 +11,7 @@ wall-clock run) and tells every service to exit at the end.
 from __future__ import annotations
 
 import queue
+import re
 import sys
 import time
 import uuid
@@ -25,12 +26,37 @@ from jitterloop.services.loop.scenario import LINKS, Scenario
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.router import run_router
 from jitterloop.services.deploy.service_config import ServiceConfig
-from jitterloop.services.runtime.wire import dumps, loads
+from jitterloop.services.runtime.wire import WireError, check_control, check_telemetry, dumps, parse_object
 from jitterloop.services.runtime.zenoh_config import zenoh_config
-from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, wait_matching
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, DropCounter, NodeHost, wait_matching
 from jitterloop.protocol.keys import LoopKeys
 
-__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata"]
+__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata",
+           "safe_recording_stem"]
+
+#: A recording's file stem: one path chunk of letters, digits, '.', '_', '-', starting with a letter or digit.
+_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
+
+
+def safe_recording_stem(name, run: int) -> tuple[str, bool]:
+    """The file stem a recording may use, and whether ``name`` was refused.
+
+    A name from the network never leaves the output folder: anything but
+    one plain chunk (a ``/``, ``..``, an absolute path, a leading dot, a
+    control character, more than 128 characters) falls back to
+    ``run{run:04d}``.
+
+    Examples
+    --------
+    >>> safe_recording_stem("run0003-first-ref-m1-s0", 3)
+    ('run0003-first-ref-m1-s0', False)
+    >>> safe_recording_stem("../../../x/evil", 3)
+    ('run0003', True)
+    """
+    if isinstance(name, str) and _STEM.fullmatch(name) and ".." not in name:
+        return name, False
+    return f"run{run:04d}", name is not None
+
 
 
 def recording_name(run: int, scenario: Scenario) -> str:
@@ -86,9 +112,11 @@ class RecorderService:
             except OSError:
                 self._config_text = None
         self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.drops = DropCounter("recorder")
         self._subs = [
-            session.declare_subscriber(keys.telemetry_all, lambda s: self._q.put(("tel", s.payload.to_bytes()))),
-            session.declare_subscriber(keys.setup, lambda s: self._q.put(("ctl", s.payload.to_bytes()))),
+            session.declare_subscriber(keys.telemetry_all,
+                                       lambda s: self._q.put(("tel", str(s.key_expr), s.payload.to_bytes()))),
+            session.declare_subscriber(keys.setup, lambda s: self._q.put(("ctl", str(s.key_expr), s.payload.to_bytes()))),
         ]
         self._report = session.declare_publisher(keys.report("recorder"))
         self._token = session.liveliness().declare_token(keys.alive("recorder"))
@@ -105,14 +133,19 @@ class RecorderService:
         self._token.undeclare()
 
     def _open(self, setup: dict) -> tuple[RecordingWriter, dict]:
+        scenario = Scenario(**setup["scenario"])  # first: a setup no scenario comes from opens nothing
         self.out.mkdir(parents=True, exist_ok=True)
-        stem = setup.get("recording") or f"run{setup['run']:04d}"
+        stem, refused = safe_recording_stem(setup.get("recording"), setup["run"])
+        if refused:
+            self.drops.count("recording_name", f"run {setup['run']}: {setup.get('recording')!r} is no plain file "
+                                               f"name inside {self.out}: recorded as {stem}")
         for attempt in range(1000):
             name = stem if attempt == 0 else f"{stem}.{attempt}"
             mcap, rrd = self.out / f"{name}.mcap", self.out / f"{name}.rrd"
             if not mcap.exists() and not rrd.exists():
                 break
-        scenario = Scenario(**setup["scenario"])
+        if mcap.resolve().parent != self.out.resolve():  # a symlinked name: still never outside the folder
+            raise ValueError(f"recording {name!r} would leave {self.out}")
         meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
         extra = {"config/services.toml": ("application/toml", self._config_text)} if self._config_text else None
         return RecordingWriter(mcap, rrd, meta, attachments=extra), {"mcap": str(mcap), "rrd": str(rrd)}
@@ -132,7 +165,11 @@ class RecorderService:
         def add(m: dict) -> None:
             nonlocal count
             for rec in m["recs"]:
-                writer.add(m["node"], rec)
+                try:
+                    writer.add(m["node"], rec)
+                except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+                    self.drops.count("record", f"{m['node']}: {exc!r}")
+                    continue
                 if self._mirror is not None:
                     self._mirror(m["node"], rec)
             count += len(m["recs"])
@@ -141,8 +178,13 @@ class RecorderService:
                 got[m["inst"]] = got.get(m["inst"], 0) + len(m["recs"])
 
         while True:
-            kind, payload = self._q.get()
-            msg = loads(payload)
+            kind, key, payload = self._q.get()
+            try:
+                msg = parse_object(payload)
+                msg = check_telemetry(msg, key.rsplit("/", 1)[-1]) if kind == "tel" else check_control(msg)
+            except WireError as exc:
+                self.drops.count(f"{kind}_{exc.reason}", f"{key}: {exc}")
+                continue
             if kind == "tel":
                 if run is not None and msg.get("run") == run and writer is not None:
                     add(msg)
@@ -161,10 +203,15 @@ class RecorderService:
                         # a repeated rejoin setup (our ready was not seen): same file, answer again
                         self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
                         continue
+                    try:
+                        new = self._open(msg)
+                    except (TypeError, ValueError, KeyError) as exc:  # no scenario a run can come from
+                        self.drops.count("ctl_setup", repr(exc))
+                        continue
                     if writer is not None:
                         writer.close()
                     run, count, flush, ends, got = msg["run"], 0, None, {}, {}
-                    writer, paths = self._open(msg)
+                    writer, paths = new
                     for m in [m for m in early if m.get("run") == run]:
                         add(m)
                     early = [m for m in early if m.get("run", -1) > run]

@@ -28,7 +28,7 @@ from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Cod
 from jitterloop.protocol.secoc import SecOC, accept_freshness
 
 from jitterloop.services.nodes.messages import Applied, BusFrame
-from jitterloop.services.nodes.node import Send, Step, drop_frame
+from jitterloop.services.nodes.node import Send, Step, drop_frame, drop_message
 
 __all__ = ["ActuatorState", "ActuatorNode", "FAIL_SAFE_HOLD"]
 
@@ -153,6 +153,8 @@ class ActuatorNode:
         return act, fv
 
     def on_message(self, now: float, port: str, msg: BusFrame) -> Step:
+        if not isinstance(msg, BusFrame):
+            return drop_message(self, now, "type", f"expected a frame on port {port!r}, got {type(msg).__name__}")
         try:
             act, fv = self._check(msg)
         except BadFrameError as exc:

@@ -43,7 +43,7 @@ from jitterloop.protocol.codec import Codec
 from jitterloop.protocol.frame import CanFrame
 
 from jitterloop.services.nodes.messages import BusFrame
-from jitterloop.services.nodes.node import Send, Step
+from jitterloop.services.nodes.node import Send, Step, drop_message
 
 __all__ = ["BackgroundSource", "BusConfig", "CanBusNode"]
 
@@ -186,6 +186,9 @@ class CanBusNode:
         return Step(wake=self._wake())
 
     def on_message(self, now: float, port: str, bf: BusFrame) -> Step:
+        if not isinstance(bf, BusFrame) or not isinstance(bf.k, int) or not math.isfinite(bf.t_sample):
+            return drop_message(self, now, "type", f"expected a frame with a finite t_sample on port {port!r}, "
+                                                   f"got {bf!r}"[:300])
         taus = self._inject.get(bf.frame.arbitration_id)
         if taus is not None and 0 <= bf.k < taus.size:
             # one bit of SOF synchronisation + the frame up to the end of EOF

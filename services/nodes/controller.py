@@ -41,7 +41,7 @@ from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, BadFrameError, Cod
 from jitterloop.protocol.secoc import SecOC, accept_freshness
 
 from jitterloop.services.nodes.messages import BusFrame
-from jitterloop.services.nodes.node import Send, Step, drop_frame
+from jitterloop.services.nodes.node import Send, Step, drop_frame, drop_message
 from jitterloop.services.nodes.pole_placement import Controller, DesignSpec, SingularDesign, design
 
 #: Most lost samples whose outputs are predicted: a longer gap starts its
@@ -207,6 +207,8 @@ class ControllerNode:
         return drop_frame(self, now, exc)
 
     def on_message(self, now: float, port: str, frame: BusFrame) -> Step:
+        if not isinstance(frame, BusFrame):
+            return drop_message(self, now, "type", f"expected a frame on port {port!r}, got {type(frame).__name__}")
         try:
             sample = self.codec.decode_sample(frame.frame)
             if sample.loop != self.loop:

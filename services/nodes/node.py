@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Send", "Step", "Node", "NO_STEP", "PRIORITY", "state_digest", "drop_frame"]
+__all__ = ["Send", "Step", "Node", "NO_STEP", "PRIORITY", "state_digest", "drop_frame", "drop_message"]
 
 #: Order of same-instant events (lower first): sample, bus, controller,
 #: actuator, plant, recorder. Runtimes break ties by this, then by
@@ -109,8 +109,23 @@ def drop_frame(node, now: float, exc: Exception) -> Step:
     (``exc.reason``, e.g. ``length``, ``unknown_id``, ``range``, ``mac``) and
     the error's message.
     """
-    reason = getattr(exc, "reason", "invalid")
+    return drop_message(node, now, getattr(exc, "reason", "invalid"), str(exc))
+
+
+def drop_message(node, now: float, reason: str, detail: str) -> Step:
+    """Count a refused message under ``reason`` and say why (a ``drop`` record).
+
+    The count goes to ``node.state.dropped`` where the node's state has it
+    (sensor, controller, actuator), else to ``node.dropped`` (a dict beside
+    the state: the plant host's state is the physics, the bus's its queue).
+    """
+    if not hasattr(node.state, "dropped"):
+        counts = getattr(node, "dropped", None)
+        if counts is None:
+            counts = node.dropped = {}
+        counts[reason] = counts.get(reason, 0) + 1
+        return Step(telemetry=({"ch": "drop", "t": now, "node": node.name, "reason": reason, "detail": detail[:300]},))
     counts = dict(node.state.dropped)
     counts[reason] = counts.get(reason, 0) + 1
     node.state = replace(node.state, dropped=tuple(sorted(counts.items())))
-    return Step(telemetry=({"ch": "drop", "t": now, "node": node.name, "reason": reason, "detail": str(exc)},))
+    return Step(telemetry=({"ch": "drop", "t": now, "node": node.name, "reason": reason, "detail": detail[:300]},))

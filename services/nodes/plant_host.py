@@ -11,13 +11,16 @@ starts again from its seed).
 
 from __future__ import annotations
 
+import math
 import warnings
+
+from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN
 
 from jitterloop.plant.lti import LtiPlant
 from jitterloop.plant.simulator import PlantSimulator
 
 from jitterloop.services.nodes.messages import Applied, Output, Read
-from jitterloop.services.nodes.node import Send, Step
+from jitterloop.services.nodes.node import Send, Step, drop_message
 
 __all__ = ["PlantNode"]
 
@@ -26,6 +29,12 @@ class PlantNode:
     """Answers the sensor's strobe with ``y(t)`` and holds the actuator's input.
 
     Ports: in ``read`` (strobe), in ``u`` (actuator), out ``y`` (to sensor).
+
+    A message of the wrong type for its port, or an ``applied`` value that is
+    not finite or outside what M2 can carry (the DBC's ``u`` range,
+    ``[SIGNAL_MIN, SIGNAL_MAX]``), is never applied: it is dropped and
+    counted in ``dropped`` (reasons ``type``, ``non_finite``, ``range``)
+    with a ``drop`` record.
     """
 
     kind = "plant"
@@ -70,9 +79,14 @@ class PlantNode:
         return Step()
 
     def on_message(self, now: float, port: str, msg) -> Step:
-        if isinstance(msg, Read):
+        if port == "read" and isinstance(msg, Read):
             return Step(sends=(Send("y", Output(msg.k, self.sim.measure(now))),))
-        if isinstance(msg, Applied):
-            self.sim.apply(now, msg.u)
+        if port == "u" and isinstance(msg, Applied):
+            u = msg.u
+            if not isinstance(u, (int, float)) or isinstance(u, bool) or not math.isfinite(u):
+                return drop_message(self, now, "non_finite", f"applied u = {u!r} (k {msg.k})")
+            if not SIGNAL_MIN <= u <= SIGNAL_MAX:
+                return drop_message(self, now, "range", f"applied u = {u!r} outside [{SIGNAL_MIN}, {SIGNAL_MAX}]")
+            self.sim.apply(now, u)
             return Step()
-        raise TypeError(f"plant: unexpected message {type(msg).__name__} on port {port!r}")
+        return drop_message(self, now, "type", f"{type(msg).__name__} on port {port!r}")

@@ -24,7 +24,7 @@ from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, Codec
 from jitterloop.protocol.secoc import SecOC
 
 from jitterloop.services.nodes.messages import BusFrame, Output, Read
-from jitterloop.services.nodes.node import NO_STEP, Send, Step
+from jitterloop.services.nodes.node import NO_STEP, Send, Step, drop_message
 
 __all__ = ["SensorState", "SensorNode"]
 
@@ -80,6 +80,9 @@ class SensorNode:
         return Step(sends=(Send("read", Read(k)),), wake=wake)
 
     def on_message(self, now: float, port: str, msg: Output) -> Step:
+        if not isinstance(msg, Output) or not isinstance(msg.k, int) or not 0 <= msg.k < self.n_samples:
+            return drop_message(self, now, "type", f"expected an output of a sample in [0, {self.n_samples}), "
+                                                   f"got {msg!r} on port {port!r}")
         t_sample = self._t_strobe.pop(msg.k, now)
         if not isinstance(msg.y, (int, float)) or not math.isfinite(msg.y):
             counts = dict(self.state.dropped)

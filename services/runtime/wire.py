@@ -28,11 +28,26 @@ from jitterloop.protocol.frame import CanFrame
 
 from jitterloop.services.nodes.messages import Applied, BusFrame, Output, Read
 
-__all__ = ["WireError", "encode_message", "decode_message", "dumps", "loads"]
+__all__ = ["WireError", "encode_message", "decode_message", "dumps", "loads", "parse_object", "parse_envelope",
+           "check_control", "check_report", "check_telemetry", "MAX_PAYLOAD", "MAX_INDEX"]
+
+#: Largest payload any key carries (a telemetry envelope of a wall-clock flush is a few KiB): longer ones are dropped
+#: unparsed (reason ``size``).
+MAX_PAYLOAD = 1 << 20
+#: Largest sample index, run number, round or sequence number accepted (``k`` is 64-bit freshness, never this far).
+MAX_INDEX = 2**53
 
 
 class WireError(ValueError):
-    """A payload that is not a message of this protocol."""
+    """A payload that is not a message of this protocol.
+
+    ``reason`` is the short name a host counts the drop under (``json``,
+    ``size``, ``field``, ``type``, ``non_finite``).
+    """
+
+    def __init__(self, message: str, reason: str = "field"):
+        super().__init__(message)
+        self.reason = reason
 
 
 def _f(value: float):
@@ -57,24 +72,71 @@ def encode_message(msg) -> dict:
     raise WireError(f"expected a BusFrame, Read, Output or Applied message, got {type(msg).__name__}")
 
 
+def _int(d: dict, name: str, lo: int = -MAX_INDEX, hi: int = MAX_INDEX) -> int:
+    v = d.get(name)
+    if type(v) is not int or not lo <= v <= hi:  # bool is no int here; 3.0 is no index
+        raise WireError(f"{name}: expected an integer in [{lo}, {hi}], got {v!r}")
+    return v
+
+
+def _num(d: dict, name: str, finite: bool = True, optional: bool = False) -> float:
+    v = d.get(name)
+    if v is None and optional:
+        return math.nan
+    if type(v) not in (int, float):
+        raise WireError(f"{name}: expected a number, got {v!r}")
+    if finite and not math.isfinite(v):
+        raise WireError(f"{name}: expected a finite number, got {v!r}", "non_finite")
+    return float(v)
+
+
+def _str(d: dict, name: str, max_len: int = 256) -> str:
+    v = d.get(name)
+    if not isinstance(v, str) or not 0 < len(v) <= max_len:
+        raise WireError(f"{name}: expected a non-empty string, got {v!r}"[:300])
+    return v
+
+
 def decode_message(d: dict):
-    """Inverse of :func:`encode_message`; a malformed dict raises :class:`WireError`."""
-    try:
-        kind = d["type"]
-        if kind == "frame":
-            frame = CanFrame(int(d["id"]), bytes.fromhex(d["data"]), bool(d["ext"]))
-            td = d.get("t_delivered")
-            return BusFrame(frame, str(d["sender"]), int(d["k"]), float(d["t_sample"]), float(d["t_sent"]),
-                            math.nan if td is None else float(td))
-        if kind == "read":
-            return Read(int(d["k"]))
-        if kind == "output":
-            return Output(int(d["k"]), float(d["y"]))
-        if kind == "applied":
-            return Applied(int(d["k"]), float(d["u"]))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise WireError(f"malformed {d.get('type', 'untyped') if isinstance(d, dict) else 'non-object'} message: {exc}") from None
-    raise WireError(f"unknown message type {kind!r}; expected frame, read, output or applied")
+    """Inverse of :func:`encode_message`; a malformed dict raises :class:`WireError`.
+
+    Every field is checked for its type (an index is an ``int``, never a
+    ``bool`` or a float), the frame's id, flag and data by :class:`CanFrame`,
+    and the timestamps for finiteness (``t_delivered`` may be ``null``: not
+    delivered yet). ``y`` and ``u`` may be any number: the sensor and the
+    plant host drop and count a non-finite one themselves.
+
+    Examples
+    --------
+    >>> decode_message({"type": "read", "k": 3})
+    Read(k=3)
+    >>> decode_message({"type": "read", "k": True})
+    Traceback (most recent call last):
+    ...
+    jitterloop.services.runtime.wire.WireError: k: expected an integer in [-9007199254740992, 9007199254740992], got True
+    """
+    if not isinstance(d, dict):
+        raise WireError(f"expected a message object, got {type(d).__name__}", "type")
+    kind = d.get("type")
+    if kind == "frame":
+        data = d.get("data")
+        if not isinstance(data, str) or len(data) > 16:
+            raise WireError(f"data: expected at most 8 bytes of hex, got {data!r}"[:300])
+        if not isinstance(d.get("ext"), bool):
+            raise WireError(f"ext: expected true or false, got {d.get('ext')!r}")
+        try:
+            frame = CanFrame(_int(d, "id", 0, 0x1FFFFFFF), bytes.fromhex(data), d["ext"])
+        except ValueError as exc:  # bad hex, or a frame classic CAN does not allow
+            raise WireError(f"malformed frame: {exc}") from None
+        return BusFrame(frame, _str(d, "sender"), _int(d, "k"), _num(d, "t_sample"), _num(d, "t_sent"),
+                        _num(d, "t_delivered", optional=True))
+    if kind == "read":
+        return Read(_int(d, "k"))
+    if kind == "output":
+        return Output(_int(d, "k"), _num(d, "y", finite=False))
+    if kind == "applied":
+        return Applied(_int(d, "k"), _num(d, "u", finite=False))
+    raise WireError(f"unknown message type {kind!r}"[:200] + "; expected frame, read, output or applied", "type")
 
 
 def dumps(obj) -> bytes:
@@ -86,5 +148,160 @@ def loads(payload: bytes):
     """Parse JSON bytes; anything else raises :class:`WireError`."""
     try:
         return json.loads(payload)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise WireError(f"expected a JSON payload: {exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise WireError(f"expected a JSON payload: {exc}"[:300], "json") from None
+
+
+def parse_object(payload: bytes) -> dict:
+    """A payload as a JSON object, or :class:`WireError` (reason ``size``, ``json`` or ``type``)."""
+    if len(payload) > MAX_PAYLOAD:
+        raise WireError(f"expected at most {MAX_PAYLOAD} bytes, got {len(payload)}", "size")
+    obj = loads(payload)
+    if not isinstance(obj, dict):
+        raise WireError(f"expected a JSON object, got {type(obj).__name__}", "type")
+    return obj
+
+
+def parse_envelope(payload: bytes, src: str | None = None) -> tuple[dict, object]:
+    """A data envelope and its decoded message, every field checked.
+
+    Parameters
+    ----------
+    payload : bytes
+    src : str, optional
+        The node that publishes the key it came on: an envelope naming
+        another sender is refused (reason ``src``).
+
+    Returns
+    -------
+    (dict, message)
+        The envelope (``run``, ``t``, ``r``, ``src``, ``prio``, ``seq``) and
+        :func:`decode_message` of its ``msg``.
+    """
+    env = parse_object(payload)
+    _int(env, "run", 0)
+    _num(env, "t")
+    _int(env, "r", 0)
+    _int(env, "prio", 0, 99)
+    _int(env, "seq", 0)
+    if _str(env, "src") != src and src is not None:
+        raise WireError(f"src: expected {src!r} (the key's publisher), got {env['src']!r}"[:300], "src")
+    return env, decode_message(env.get("msg"))
+
+
+#: op -> checks of a control message's fields (``P/clock/setup``, ``P/clock/grant``, ``P/clock/grant/{node}``).
+def _check_grant(m: dict) -> None:
+    _num(m, "t")
+    _int(m, "r", 0)
+    _int(m, "expected", 0)
+    if not isinstance(m.get("start", False), bool):
+        raise WireError(f"start: expected true or false, got {m.get('start')!r}")
+    if m.get("until") is not None and _num(m, "until", finite=False) != _num(m, "until", finite=False):
+        raise WireError("until: expected a number or null, got NaN", "non_finite")
+
+
+def _check_setup(m: dict) -> None:
+    if not isinstance(m.get("scenario"), dict):
+        raise WireError(f"scenario: expected an object, got {m.get('scenario')!r}"[:300])
+    if m.get("clock", "virtual") not in ("virtual", "wall"):
+        raise WireError(f"clock: expected virtual or wall, got {m.get('clock')!r}"[:300])
+    speed = _num(m, "speed") if "speed" in m else 1.0
+    if not speed > 0:
+        raise WireError(f"speed: expected > 0, got {speed!r}")
+    if "recording" in m:
+        _str(m, "recording")
+
+
+def _check_flush(m: dict) -> None:
+    _int(m, "expected", 0)
+    ends = m.get("ends", {})
+    if not isinstance(ends, dict) or not all(type(v) is int and v >= 0 for v in ends.values()):
+        raise WireError(f"ends: expected an object of counts, got {ends!r}"[:300])
+
+
+_CONTROL = {"setup": _check_setup, "grant": _check_grant, "stop": lambda m: None, "flush": _check_flush,
+            "start": lambda m: _num(m, "epoch"), "exit": lambda m: None}
+
+
+def check_control(m: dict) -> dict:
+    """Check a control message from the coordinator; returns it or raises :class:`WireError`.
+
+    Every op but ``exit`` names its ``run`` (an ``int`` >= 0); ``only``, when
+    present, is a node name.
+
+    Examples
+    --------
+    >>> check_control({"op": "stop", "run": 2})["op"]
+    'stop'
+    >>> check_control({"op": "grant", "run": 0, "t": "x", "r": 0, "expected": 0})
+    Traceback (most recent call last):
+    ...
+    jitterloop.services.runtime.wire.WireError: t: expected a number, got 'x'
+    """
+    op = m.get("op")
+    if op not in _CONTROL:
+        raise WireError(f"op: expected one of {', '.join(_CONTROL)}, got {op!r}"[:300], "op")
+    if op != "exit":
+        _int(m, "run", 0)
+    if m.get("only") is not None:
+        _str(m, "only")
+    _CONTROL[op](m)
+    return m
+
+
+def _check_report_fields(m: dict) -> None:
+    op = m["op"]
+    if op == "report":
+        _num(m, "t")
+        _num(m, "t_end")
+        _int(m, "r", 0)
+        _int(m, "r_end", 0)
+        sent = m.get("sent")
+        if not isinstance(sent, dict) or not all(type(v) is int and v >= 0 for v in sent.values()):
+            raise WireError(f"sent: expected an object of counts, got {sent!r}"[:300])
+        if m.get("wake") is not None:
+            _num(m, "wake")
+    elif op == "final":
+        _int(m, "telemetry", 0)
+    elif op == "recorded":
+        _int(m, "records", 0)
+
+
+_REPORTS = ("hello", "ready", "started", "report", "final", "recorded", "error")
+
+
+def check_report(m: dict, node: str | None = None) -> dict:
+    """Check a host's report (``P/clock/report/{node}``); returns it or raises :class:`WireError`.
+
+    ``node`` is the key's own node: a report naming another node is refused
+    (reason ``src``): a host speaks only for itself.
+    """
+    op = m.get("op")
+    if op not in _REPORTS:
+        raise WireError(f"op: expected one of {', '.join(_REPORTS)}, got {op!r}"[:300], "op")
+    if _str(m, "node") != node and node is not None:
+        raise WireError(f"node: expected {node!r} (the key's host), got {m['node']!r}"[:300], "src")
+    if op not in ("hello", "error"):
+        _int(m, "run", 0)
+    _check_report_fields(m)
+    return m
+
+
+def check_telemetry(m: dict, node: str | None = None) -> dict:
+    """Check a telemetry envelope (``P/telemetry/{node}``); returns it or raises :class:`WireError`.
+
+    ``run``, ``seq`` (ints >= 0), ``node`` (the key's own node when given),
+    ``recs`` (a list of objects), ``inst`` (a string or absent) and ``last``.
+    """
+    _int(m, "run", 0)
+    _int(m, "seq", 0)
+    if _str(m, "node") != node and node is not None:
+        raise WireError(f"node: expected {node!r} (the key's node), got {m['node']!r}"[:300], "src")
+    recs = m.get("recs")
+    if not isinstance(recs, list) or not all(isinstance(r, dict) for r in recs):
+        raise WireError("recs: expected a list of objects", "type")
+    if m.get("inst") is not None:
+        _str(m, "inst")
+    if not isinstance(m.get("last", False), bool):
+        raise WireError(f"last: expected true or false, got {m.get('last')!r}"[:300])
+    return m

@@ -39,24 +39,36 @@ and Zenoh timing lands in the recording.
 
 Callbacks only enqueue (zenoh-python forbids blocking in them); one thread
 per host does the work.
+
+**Nothing a payload holds stops a host, the coordinator or the collector**:
+every control message, report, envelope and message is checked field by
+field (:mod:`jitterloop.services.runtime.wire`); what fails is dropped and
+counted by reason (``NodeHost.drops``, ``Coordinator.drops``, in the final
+report too), the first of each reason logged on stderr. An envelope on a
+port key must name that key's publisher as its ``src``, a report its own
+host. A node callback that raises on a message is counted as a drop
+(``handler``), not a crash.
 """
 
 from __future__ import annotations
 
 import os
 import queue
+import sys
 import threading
 import time
 import uuid
 
 from jitterloop.protocol.keys import LoopKeys
 
-from jitterloop.services.nodes.node import state_digest
+from jitterloop.services.nodes.node import NO_STEP, state_digest
 from jitterloop.services.runtime.schedule import Outbox, Rounds, WallClock, node_round, run_alone
-from jitterloop.services.runtime.wire import WireError, decode_message, dumps, encode_message, loads
+from jitterloop.services.runtime.wire import (WireError, check_control, check_report, check_telemetry, dumps,
+                                              encode_message, loads, parse_envelope, parse_object)
 from jitterloop.services.loop.wiring import Link
 
-__all__ = ["LoopKeys", "NodeHost", "Coordinator", "TelemetryCollector", "RuntimeTimeout", "wait_matching"]
+__all__ = ["LoopKeys", "NodeHost", "Coordinator", "TelemetryCollector", "RuntimeTimeout", "wait_matching",
+           "DropCounter"]
 
 #: How long a host or the coordinator waits for the next message before it
 #: declares the run stuck (a liveness guard, never a correctness timing).
@@ -69,6 +81,32 @@ REJOIN_RETRY = 0.25
 
 class RuntimeTimeout(RuntimeError):
     """A distributed run stopped making progress."""
+
+
+class DropCounter(dict):
+    """``reason -> count`` of refused payloads; the first of each reason goes to stderr.
+
+    Parameters
+    ----------
+    who : str
+        Names the service in the log line.
+    """
+
+    def __init__(self, who: str):
+        super().__init__()
+        self.who = who
+
+    def count(self, reason: str, detail: str = "") -> None:
+        """Count one drop under ``reason`` (logged the first time)."""
+        if reason not in self:
+            print(f"{self.who}: dropped a payload ({reason}): {detail}"[:400] + " (further drops are counted)",
+                  file=sys.stderr, flush=True)
+        self[reason] = self.get(reason, 0) + 1
+
+    @property
+    def total(self) -> int:
+        """Every drop counted."""
+        return sum(self.values())
 
 
 def wait_matching(publishers, deadline: float, what: str) -> None:
@@ -84,6 +122,21 @@ def wait_matching(publishers, deadline: float, what: str) -> None:
                 raise RuntimeTimeout(f"{what}: no subscriber appeared for {pub.key_expr}")
         finally:
             listener.undeclare()
+
+
+class _Guarded:
+    """The hosted node as :func:`node_round` sees it: ``on_message`` through the host's guard."""
+
+    __slots__ = ("host",)
+
+    def __init__(self, host):
+        self.host = host
+
+    def on_timer(self, now: float):
+        return self.host.node.on_timer(now)
+
+    def on_message(self, now: float, port: str, msg):
+        return self.host._on_message(now, port, msg)
 
 
 class NodeHost:
@@ -117,9 +170,11 @@ class NodeHost:
         links = [Link.parse(l) if isinstance(l, str) else l for l in links]
         inputs, outputs = ports
         self._feeds: dict[str, list[str]] = {}  # key -> my input ports
+        self._src: dict[str, str] = {}  # key -> the node that publishes it
         for l in links:
             if l.dst == name:
                 self._feeds.setdefault(keys.port(l.src, l.src_port), []).append(l.dst_port)
+                self._src[keys.port(l.src, l.src_port)] = l.src
         linked_out = {l.src_port for l in links if l.src == name}
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._subs = [session.declare_subscriber(k, self._on_data) for k in self._feeds]
@@ -131,7 +186,7 @@ class NodeHost:
         self._report = session.declare_publisher(keys.report(name))
         self._token = session.liveliness().declare_token(keys.alive(name))
         self.node = None
-        self.dropped_payloads = 0
+        self.drops = DropCounter(f"node {name}")
         #: this process's life of the host: telemetry and the final report carry it,
         #: so the recorder can tell a restarted host's records from its first life's
         self.instance = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -143,6 +198,27 @@ class NodeHost:
 
     def _on_control(self, sample) -> None:
         self._q.put(("control", str(sample.key_expr), sample.payload.to_bytes()))
+
+    @property
+    def dropped_payloads(self) -> int:
+        """Payloads refused so far (every reason)."""
+        return self.drops.total
+
+    def _control_msg(self, payload: bytes) -> dict | None:
+        """A checked control message, or ``None`` (dropped and counted)."""
+        try:
+            return check_control(parse_object(payload))
+        except WireError as exc:
+            self.drops.count(f"control_{exc.reason}", str(exc))
+            return None
+
+    def _on_message(self, now: float, port: str, msg):
+        """The node's ``on_message``; one that raises is a counted drop, not a crash."""
+        try:
+            return self.node.on_message(now, port, msg)
+        except (TypeError, ValueError, AttributeError, KeyError, IndexError, ArithmeticError) as exc:
+            self.drops.count("handler", f"{type(msg).__name__} on {port!r}: {exc!r}")
+            return NO_STEP
 
     # -- lifecycle ----------------------------------------------------------
     def wait_ready(self, timeout: float = 30.0) -> None:
@@ -169,7 +245,9 @@ class NodeHost:
             kind, key, payload = self._q.get()
             if kind != "control":
                 continue  # data of a run that is over
-            msg = loads(payload)
+            msg = self._control_msg(payload)
+            if msg is None:
+                continue
             if msg.get("only") not in (None, self.name):
                 continue  # a rejoin message for another host
             if msg.get("op") == "exit":
@@ -193,8 +271,14 @@ class NodeHost:
     # -- one run --------------------------------------------------------------
     def _run(self, setup: dict) -> None:
         run = setup["run"]
+        try:
+            node = self.factory(setup)
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:  # a setup no node can be built from
+            self.drops.count("control_setup", repr(exc))
+            return
         self._served.add(run)
-        self.node = self.factory(setup)
+        self.node = node
+        self._guard = _Guarded(self)
         self._ckpt = None if self.checkpoint is None else self.checkpoint(setup)
         if self._ckpt is not None:
             self._ckpt.restore(self.node)
@@ -226,7 +310,7 @@ class NodeHost:
         self._flush_telemetry(run, last=True)
         self._report.put(dumps({"op": "final", "node": self.name, "run": run, "instance": self.instance,
                                 "telemetry": self._tel_seq, "dropped_payloads": self.dropped_payloads,
-                                "state": state_digest(self.node.state)}))
+                                "drops": dict(self.drops), "state": state_digest(self.node.state)}))
 
     def _publish(self, step, T: float, r_next: int, run: int, counts: dict) -> None:
         if step.telemetry:
@@ -245,12 +329,11 @@ class NodeHost:
 
     def _decode_data(self, key: str, payload: bytes, run: int):
         try:
-            env = loads(payload)
-            if env.get("run") != run:
-                return None
-            msg = decode_message(env["msg"])
-        except (WireError, KeyError, TypeError, AttributeError):  # not an envelope of ours
-            self.dropped_payloads += 1
+            env, msg = parse_envelope(payload, self._src.get(key))
+        except WireError as exc:  # not an envelope of ours
+            self.drops.count(f"data_{exc.reason}", f"{key}: {exc}")
+            return None
+        if env["run"] != run:
             return None
         return env, msg
 
@@ -277,8 +360,8 @@ class NodeHost:
                 for port in self._feeds.get(key, ()):
                     inbox.setdefault((env["t"], env["r"]), []).append(((env["prio"], env["src"], env["seq"]), port, msg))
                 continue
-            ctl = loads(payload)
-            if ctl.get("run") != run:
+            ctl = self._control_msg(payload)
+            if ctl is None or ctl.get("run") != run:
                 continue
             op = ctl.get("op")
             if op == "grant":
@@ -300,7 +383,7 @@ class NodeHost:
         if start:
             self._publish(node.on_start(T), T, r + 1, run, counts)
         else:
-            node_round(node, T, self._outbox.due(T), box, lambda step: self._publish(step, T, r + 1, run, counts))
+            node_round(self._guard, T, self._outbox.due(T), box, lambda step: self._publish(step, T, r + 1, run, counts))
         t_end, r_end = run_alone(node, self._outbox, T, r, until, lambda: counts,
                                  lambda step, t, r_: self._publish(step, t, r_ + 1, run, counts))
         self._last_tr = (T, r)
@@ -314,7 +397,9 @@ class NodeHost:
         while True:
             kind, key, payload = self._get()
             if kind == "control":
-                ctl = loads(payload)
+                ctl = self._control_msg(payload)
+                if ctl is None:
+                    continue
                 op, r_ctl = ctl.get("op"), ctl.get("run")
                 if op == "exit" or (op == "setup" and isinstance(r_ctl, int) and r_ctl > run
                                     and ctl.get("only") in (None, self.name)):
@@ -361,11 +446,11 @@ class NodeHost:
                 t = clock.now()
                 msgs = [((env["prio"], env["src"], env["seq"]), port, msg) for port in self._feeds.get(key, ())]
                 # a round of one arrival: a timer that fell due meanwhile first (the late policy)
-                node_round(node, t, outbox.due(t), msgs, lambda step: self._publish(step, t, 1, run, counts))
+                node_round(self._guard, t, outbox.due(t), msgs, lambda step: self._publish(step, t, 1, run, counts))
                 self._flush_telemetry(run)
                 continue
-            ctl = loads(payload)
-            if ctl.get("run") == run and ctl.get("op") == "stop":
+            ctl = self._control_msg(payload)
+            if ctl is not None and ctl.get("run") == run and ctl.get("op") == "stop":
                 self._final(run)
                 return
 
@@ -382,22 +467,27 @@ class TelemetryCollector:
         self._lock = threading.Condition()
         self._count: dict[int, int] = {}
         self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.drops = DropCounter("collector")
         self._sub = session.declare_subscriber(keys.telemetry_all, self._on_tel)
 
     def _on_tel(self, sample) -> None:
-        self._q.put(sample.payload.to_bytes())
+        self._q.put((str(sample.key_expr), sample.payload.to_bytes()))
 
     def drain(self, run: int, expected: int, timeout: float = STALL_TIMEOUT) -> None:
         """Hand every queued record to the sink until ``expected`` of ``run`` arrived."""
         deadline = time.monotonic() + timeout
         while self._count.get(run, 0) < expected:
             try:
-                payload = self._q.get(timeout=max(0.0, deadline - time.monotonic()))
+                key, payload = self._q.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
                 raise RuntimeTimeout(
                     f"recorder: {self._count.get(run, 0)} of {expected} telemetry records of run {run} arrived"
                 ) from None
-            env = loads(payload)
+            try:
+                env = check_telemetry(parse_object(payload), key.rsplit("/", 1)[-1])
+            except WireError as exc:
+                self.drops.count(exc.reason, f"{key}: {exc}")
+                continue
             r = env.get("run")
             recs = env.get("recs", ())
             self._count[r] = self._count.get(r, 0) + len(recs)
@@ -432,7 +522,10 @@ class Coordinator:
         for l in links:
             self.fanout.setdefault((l.src, l.src_port), []).append(l.dst)
         self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._sub = session.declare_subscriber(keys.report_all, lambda s: self._q.put(s.payload.to_bytes()))
+        self._report_prefix = keys.report("x")[:-1]
+        self._sub = session.declare_subscriber(keys.report_all,
+                                               lambda s: self._q.put((str(s.key_expr), s.payload.to_bytes())))
+        self.drops = DropCounter("coordinator")
         self._grant = session.declare_publisher(keys.grant)
         self._grants = {n: session.declare_publisher(keys.grant_to(n)) for n in self.nodes}
         self._setup = session.declare_publisher(keys.setup)
@@ -473,10 +566,19 @@ class Coordinator:
                 seen.add(rep.get("node"))
 
     def _next(self, timeout: float = STALL_TIMEOUT) -> dict:
-        try:
-            return loads(self._q.get(timeout=timeout))
-        except queue.Empty:
-            raise RuntimeTimeout(f"coordinator: no report for {timeout:.0f} s") from None
+        """The next valid report; invalid ones are dropped and counted (``drops``)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                key, payload = self._q.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise RuntimeTimeout(f"coordinator: no report for {timeout:.0f} s") from None
+            if key is None:  # from this process (fail)
+                return loads(payload)
+            try:
+                return check_report(parse_object(payload), key[len(self._report_prefix):])
+            except WireError as exc:
+                self.drops.count(exc.reason, f"{key}: {exc}")
 
     def _gather(self, run: int, op: str, names, **match) -> dict[str, dict]:
         got: dict[str, dict] = {}
@@ -559,8 +661,8 @@ class Coordinator:
                     send(node, step)
             wait = min([left] + [t - now for _, t in rejoining.values()])
             try:
-                rep = loads(self._q.get(timeout=max(wait, 0.0)))
-            except queue.Empty:
+                rep = self._next(timeout=max(wait, 0.0))
+            except RuntimeTimeout:
                 continue
             node, op = rep.get("node"), rep.get("op")
             if op == "error":
@@ -626,7 +728,7 @@ class Coordinator:
 
     def fail(self, node: str, error: str) -> None:
         """Make the waiting coordinator raise (a host thread died)."""
-        self._q.put(dumps({"op": "error", "node": node, "error": error}))
+        self._q.put((None, dumps({"op": "error", "node": node, "error": error})))
 
     def exit(self) -> None:
         """Tell every host to return from :meth:`NodeHost.serve`."""

@@ -86,12 +86,12 @@ def test_a_host_waiting_for_its_epoch_leaves_on_exit_or_a_later_setup():
     import queue
 
     from jitterloop.services.runtime.wire import dumps
-    from jitterloop.services.runtime.zenoh_runtime import NodeHost
+    from jitterloop.services.runtime.zenoh_runtime import DropCounter, NodeHost
 
-    for msg in ({"op": "exit"}, {"op": "setup", "run": 8}):
+    for msg in ({"op": "exit"}, {"op": "setup", "run": 8, "scenario": {}}):
         host = NodeHost.__new__(NodeHost)
-        host.name, host._q = "sensor", queue.SimpleQueue()
-        host._q.put(("control", "k", dumps({"op": "setup", "run": 7, "only": "bus"})))  # another host's
+        host.name, host._q, host.drops = "sensor", queue.SimpleQueue(), DropCounter("sensor")
+        host._q.put(("control", "k", dumps({"op": "setup", "run": 7, "only": "bus", "scenario": {}})))  # another host's
         host._q.put(("control", "k", dumps(msg)))
         host._run_wall(7, {"speed": 1.0})  # returns instead of waiting
         kind, _, payload = host._q.get_nowait()
