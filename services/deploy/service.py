@@ -34,6 +34,8 @@ from jitterloop.protocol.keys import LoopKeys
 __all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata",
            "safe_recording_stem"]
 
+#: Telemetry envelopes the recorder keeps for runs whose setup has not come yet (oldest dropped beyond it).
+EARLY_LIMIT = 1000
 #: A recording's file stem: one path chunk of letters, digits, '.', '_', '-', starting with a letter or digit.
 _STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
 
@@ -190,6 +192,9 @@ class RecorderService:
                     add(msg)
                 elif run is None or msg.get("run", -1) > run:
                     early.append(msg)  # telemetry that overtook its run's setup
+                    if len(early) > EARLY_LIMIT:  # bounded: a flood of future runs' telemetry cannot grow it
+                        early.pop(0)
+                        self.drops.count("tel_early_overflow", f"more than {EARLY_LIMIT} envelopes ahead of their setup")
             else:
                 op = msg.get("op")
                 if msg.get("only") not in (None, "recorder"):

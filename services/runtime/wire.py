@@ -239,7 +239,7 @@ def check_control(m: dict) -> dict:
     jitterloop.services.runtime.wire.WireError: t: expected a number, got 'x'
     """
     op = m.get("op")
-    if op not in _CONTROL:
+    if not isinstance(op, str) or op not in _CONTROL:
         raise WireError(f"op: expected one of {', '.join(_CONTROL)}, got {op!r}"[:300], "op")
     if op != "exit":
         _int(m, "run", 0)
@@ -277,7 +277,7 @@ def check_report(m: dict, node: str | None = None) -> dict:
     (reason ``src``): a host speaks only for itself.
     """
     op = m.get("op")
-    if op not in _REPORTS:
+    if not isinstance(op, str) or op not in _REPORTS:
         raise WireError(f"op: expected one of {', '.join(_REPORTS)}, got {op!r}"[:300], "op")
     if _str(m, "node") != node and node is not None:
         raise WireError(f"node: expected {node!r} (the key's host), got {m['node']!r}"[:300], "src")
