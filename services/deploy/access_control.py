@@ -34,6 +34,7 @@ writes it).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import secrets
@@ -50,7 +51,8 @@ from jitterloop.services.runtime.distributed import NODE_NAMES, make_factory, no
 
 __all__ = ["SecurityConfig", "acl_config", "key_table", "COORDINATOR", "RECORDER", "router_cfg", "client_cfg",
            "read_credentials", "write_credentials", "write_key_file", "secoc_from_config", "node_options",
-           "configured_factory", "configured_checkpoint", "PROTECTED_KEYS"]
+           "configured_factory", "configured_checkpoint", "PROTECTED_KEYS", "demo_secrets", "demo_warning",
+           "DEMO_LOGIN_DIGESTS", "DEMO_KEY_DIGEST"]
 
 #: ``(node, port)`` of the two frame keys toward the bus and the only user that may put on each (every
 #: other key has its one publisher too: :func:`key_table`).
@@ -201,6 +203,61 @@ def acl_config(prefix: str, users) -> dict:
                          "subjects": [f"user-{u}"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
+
+
+#: sha256 (first 16 hex digits) of each ``user:password`` line of the DEMO logins published in
+#: ``compose/secrets/users.txt``: any of them in a credentials file means the demo logins are in use.
+DEMO_LOGIN_DIGESTS = frozenset(('0a370f81c99d6b67', '14fb9cf751fc29fd', '19b3971ab6af7016', '34b5005acf5603fe', '6aec858edda3ef45', '747e5ac971995eca', 'a2408780f392941c', 'b0df34d46a17eab0'))
+#: sha256 (first 16 hex digits) of the DEMO SecOC key published in ``compose/secrets/jitterloop.key`` (lower-case hex).
+DEMO_KEY_DIGEST = 'ad20ad662a577a4a'
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def demo_secrets(security: SecurityConfig) -> list[str]:
+    """The configured secret files that hold the published DEMO secrets (empty when none).
+
+    A credentials file counts when any of its ``user:password`` lines is a
+    demo login (a per-service file cut from the demo file too), a key file
+    when its key is the demo key. Anyone who read the project's repository
+    knows these: every service says so at start-up.
+
+    Parameters
+    ----------
+    security : SecurityConfig
+
+    Returns
+    -------
+    list of str
+        ``"credentials FILE"`` and/or ``"SecOC key FILE"``.
+    """
+    found = []
+    if security.credentials:
+        try:
+            lines = [ln.strip() for ln in Path(security.credentials).read_text().splitlines()]
+        except OSError:
+            lines = []
+        if any(_digest(ln) in DEMO_LOGIN_DIGESTS for ln in lines if ln and not ln.startswith("#")):
+            found.append(f"credentials {security.credentials}")
+    if security.key_file:
+        try:
+            key = "".join(Path(security.key_file).read_text().split()).lower()
+        except OSError:
+            key = ""
+        if _digest(key) == DEMO_KEY_DIGEST:
+            found.append(f"SecOC key {security.key_file}")
+    return found
+
+
+def demo_warning(service: str, security: SecurityConfig) -> str | None:
+    """The start-up line a service logs when demo secrets are in use (``None`` otherwise)."""
+    found = demo_secrets(security)
+    if not found:
+        return None
+    return (f"{service}: WARNING: DEMO secrets in use ({', '.join(found)}): published with the project, so anyone "
+            "can log in and forge frames; make your own with `jitterloop keygen --replace-demo DIR`")
 
 
 def read_credentials(path) -> dict[str, str]:

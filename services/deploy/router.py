@@ -22,7 +22,7 @@ import threading
 
 import zenoh
 
-from jitterloop.services.deploy.access_control import router_cfg
+from jitterloop.services.deploy.access_control import demo_warning, router_cfg
 from jitterloop.services.deploy.service_config import ServiceConfig
 from jitterloop.services.runtime.zenoh_config import SessionOptions, zenoh_config
 
@@ -56,6 +56,9 @@ def run_router(config: ServiceConfig, stop: threading.Event | None = None, ready
     """
     stop = threading.Event() if stop is None else stop
     opts = router_options(config)
+    warning = demo_warning("router", config.security)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in _SIGNALS:

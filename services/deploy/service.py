@@ -19,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory
+from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory, demo_warning
 from jitterloop.services.nodes.controller import ControllerConfig
 from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
 from jitterloop.services.loop.scenario import LINKS, Scenario
@@ -271,9 +271,16 @@ def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, spee
 
 
 def run_service(name: str, config: ServiceConfig) -> int:
-    """Open the service's session and serve until told to exit."""
+    """Open the service's session and serve until told to exit.
+
+    Logs one line on stderr at start-up when the configuration uses the
+    published DEMO secrets (:func:`jitterloop.services.deploy.access_control.demo_warning`).
+    """
     if name == "router":
-        return run_router(config)
+        return run_router(config)  # says it too
+    warning = demo_warning(name, config.security)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
     keys = LoopKeys(config.prefix)
     with zenoh.open(zenoh_config(config.session_options(name))) as session:
         if name in NODE_NAMES:
