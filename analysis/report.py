@@ -83,12 +83,34 @@ class Report(_Fields):
 
 
 def read_report_json(run_dir) -> dict:
-    """``RUN_DIR/report.json``, with a clear error when it is missing."""
+    """``RUN_DIR/report.json``, with a clear error when it is missing or not a report.
+
+    A ``ValueError`` names the file and the field: the document must be an
+    object whose ``runs`` is a list of objects, each with ``plant``,
+    ``delay``, ``model`` and ``seed``.
+    """
     path = Path(run_dir) / "report.json"
     try:
-        return json.loads(path.read_text())
+        doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"{path} does not exist: run 'jitterloop reproduce --out {run_dir}' first") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not JSON: {exc}") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected an object with a 'runs' list, got {type(doc).__name__}")
+    runs = doc.get("runs")
+    if not isinstance(runs, list):
+        raise ValueError(f"{path}: field 'runs': expected a list of runs, got {runs!r}"[:300])
+    for i, row in enumerate(runs):
+        if not isinstance(row, dict):
+            raise ValueError(f"{path}: field 'runs[{i}]': expected an object, got {row!r}"[:300])
+        for name in ("plant", "delay", "model", "seed"):
+            if name not in row:
+                raise ValueError(f"{path}: field 'runs[{i}].{name}': missing")
+        for name in ("model", "seed"):
+            if isinstance(row[name], bool) or not isinstance(row[name], int):
+                raise ValueError(f"{path}: field 'runs[{i}].{name}': expected an integer, got {row[name]!r}"[:300])
+    return doc
 
 
 def run_key(row: dict) -> RunKey:

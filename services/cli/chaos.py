@@ -24,17 +24,45 @@ def _cmd_chaos(args) -> int:
     from jitterloop.services.studies.chaos import SCENARIOS, chaos_plan, run_chaos, run_kill9, kill9_report
     from jitterloop.services.loop.scenario import Scenario
 
+    import math
+    from dataclasses import replace
+
+    from jitterloop.services.deploy.launcher import CHILD_SERVICES
+    from jitterloop.services.loop.checks import check_scenario
+
+    from jitterloop.services.cli.common import CliError
+
     if args.scenario != "kill9" and args.scenario not in SCENARIOS:
         chaos_plan(args.scenario)  # raises, listing the valid names, before anything is created
     scenario = Scenario(args.plant, args.delay, args.model, args.seed)
+    if args.scenario == "kill9":
+        if not (math.isfinite(args.speed) and args.speed > 0):
+            raise CliError(f"--speed: expected a finite number > 0, got {args.speed}")
+        if args.service not in CHILD_SERVICES:
+            raise CliError(f"--service: expected one of {', '.join(CHILD_SERVICES)}, got {args.service!r}")
+        probe = replace(scenario, plant="second" if args.plant == "first" and not args.keep_plant else args.plant,
+                        n_samples=args.samples)
+        try:
+            check_scenario(probe)
+        except ValueError as exc:
+            field, _, what = str(exc).partition(": ")
+            raise CliError(f"{ {'n_samples': '--samples', 'seed': '--seed', 'plant': '--plant'}.get(field, field)}: "
+                           f"{what}") from None
+        length = probe.n_samples * probe.period / args.speed
+        if not (math.isfinite(args.kill_after) and 0 <= args.kill_after < length):
+            raise CliError(f"--kill-after: expected wall seconds in [0, {length:g}) (the run's length), "
+                           f"got {args.kill_after}")
+    else:
+        try:
+            check_scenario(scenario)
+        except ValueError as exc:
+            raise CliError(f"--{str(exc).split(':')[0]}: {str(exc).partition(': ')[2]}") from None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     target = out / f"chaos-{args.scenario}.json"
     if target.exists():
         raise ValueError(f"{target} exists: choose another --out (nothing was overwritten)")
     if args.scenario == "kill9":
-        from dataclasses import replace
-
         work = out / "kill9"
         if work.exists():
             raise ValueError(f"{work} exists: choose another --out (nothing was overwritten)")

@@ -93,6 +93,12 @@ def _cmd_run(args) -> int:
     from jitterloop.services.loop.scenario import Scenario
     from jitterloop.services.deploy.launcher import run_stacks
 
+    import math
+
+    from jitterloop.services.loop.checks import check_scenario
+
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise CliError(f"--speed: expected a finite number > 0, got {args.speed}")
     if args.delay == "file" and not args.delay_file:
         raise CliError("--delay file needs --delay-file CSV")
     if args.delay_file and not Path(args.delay_file).is_file():
@@ -111,7 +117,10 @@ def _cmd_run(args) -> int:
         return _run_shared_bus(args)
     scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
                         delay_file=args.delay_file, bitrate=args.bitrate)
-    scenario.profile()  # a bad delay profile fails here, before any service starts
+    try:
+        check_scenario(scenario)  # a bad field fails here, before any service starts
+    except ValueError as exc:
+        raise CliError(_option(str(exc))) from None
     out = fresh_dir(args.out or default_out("run"))
     sim = scenario.n_samples * scenario.period
     if args.clock == "wall":
@@ -197,8 +206,21 @@ def _run_bridged(args) -> int:
     return 0
 
 
+#: scenario field -> the option that sets it
+_OPTIONS = {"n_samples": "--samples", "seed": "--seed", "bitrate": "--bitrate", "delay_file": "--delay-file",
+            "delay": "--delay", "model": "--model", "plant": "--plant"}
+
+
+def _option(msg: str) -> str:
+    """A scenario error (``field: what``) in the command line's words (``--option: what``)."""
+    field, _, what = msg.partition(": ")
+    return f"{_OPTIONS.get(field, field)}: {what}"
+
+
 def _run_shared_bus(args) -> int:
     import json
+
+    from jitterloop.services.loop.checks import check_scenario
 
     import numpy as np
 
@@ -216,7 +238,10 @@ def _run_shared_bus(args) -> int:
              Scenario("second", args.delay, args.model, args.seed, n_samples=args.samples, loop="l2",
                       bitrate=args.bitrate, delay_file=args.delay_file)]
     for sc in loops:
-        sc.profile()
+        try:
+            check_scenario(sc)
+        except ValueError as exc:
+            raise CliError(_option(str(exc))) from None
     out = fresh_dir(args.out or default_out("run"))
     _progress(f"both loops and background traffic on one bus, in process ({args.samples} samples each)")
     (out / "recordings").mkdir(parents=True)

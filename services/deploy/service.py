@@ -212,6 +212,8 @@ class RecorderService:
                         new = self._open(msg)
                     except (TypeError, ValueError, KeyError) as exc:  # no scenario a run can come from
                         self.drops.count("ctl_setup", repr(exc))
+                        self._report.put(dumps({"op": "refused", "node": "recorder", "run": msg["run"],
+                                                "error": repr(exc)[:300]}))
                         continue
                     if writer is not None:
                         writer.close()

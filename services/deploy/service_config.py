@@ -54,6 +54,7 @@ from jitterloop.protocol.keys import validate_prefix
 from jitterloop.protocol.secoc import load_key
 
 from jitterloop.services.deploy.access_control import SecurityConfig, client_cfg, read_credentials
+from jitterloop.services.loop.checks import check_scenario
 from jitterloop.services.loop.scenario import Scenario
 from jitterloop.services.runtime.zenoh_config import SessionOptions
 
@@ -112,6 +113,9 @@ def _scenario(path, i: int, d) -> Scenario:
     for req in ("plant", "delay", "model"):
         if req not in d:
             raise _err(path, f"{where}.{req}", "missing")
+    for name in ("plant", "delay", "loop"):
+        if name in d and not isinstance(d[name], str):
+            raise _err(path, f"{where}.{name}", f"expected a name (a string), got {d[name]!r}")
     if d["plant"] not in PRESETS:
         raise _err(path, f"{where}.plant", f"unknown plant {d['plant']!r}; valid plants: {', '.join(PRESETS)}")
     if not isinstance(d["delay"], str) or d["delay"] not in DELAY_PROFILES:
@@ -145,6 +149,11 @@ def _scenario(path, i: int, d) -> Scenario:
         sc.controller_config()
     except ValueError as exc:
         raise _err(path, where, str(exc)) from None
+    try:
+        check_scenario(sc)
+    except ValueError as exc:  # "field: what": the field into the name
+        field_name, _, what = str(exc).partition(": ")
+        raise _err(path, f"{where}.{field_name}", what) from None
     if "bitrate" in d:
         try:
             BitTiming.from_bitrate(d["bitrate"])
@@ -235,6 +244,21 @@ def load_service_config(path, env=None) -> ServiceConfig:
     for k in raw:
         if k not in known:
             raise _err(path, k, f"unknown section; valid: {', '.join(sorted(known))}")
+        if k != "prefix" and not isinstance(raw[k], dict):
+            raise _err(path, k, f"expected a table ([{k}]), got {raw[k]!r}")
+    z = raw.get("zenoh", {})
+    for k in ("connect", "listen", "cfg"):
+        v = z.get(k, [])
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            raise _err(path, f"zenoh.{k}", f"expected a list of strings, got {v!r}")
+    for k in ("mode", "listener"):
+        if k in z and not isinstance(z[k], str):
+            raise _err(path, f"zenoh.{k}", f"expected a string, got {z[k]!r}")
+    if not isinstance(raw.get("run", {}).get("scenarios", []), list):
+        raise _err(path, "run.scenarios", f"expected a list of tables, got {raw['run']['scenarios']!r}")
+    out = raw.get("recorder", {}).get("out", "runs/service")
+    if not isinstance(out, str) or not out:
+        raise _err(path, "recorder.out", f"expected a folder name, got {out!r}")
     prefix = env.get("JITTERLOOP_PREFIX", raw.get("prefix", "jitterloop"))
     try:
         validate_prefix(prefix)
@@ -259,8 +283,8 @@ def load_service_config(path, env=None) -> ServiceConfig:
     if clock not in CLOCKS:
         raise _err(path, "run.clock", f"expected one of {', '.join(CLOCKS)}, got {clock!r}")
     speed = run.get("speed", 1.0)
-    if not (isinstance(speed, (int, float)) and speed > 0):
-        raise _err(path, "run.speed", f"expected a number > 0, got {speed!r}")
+    if not (isinstance(speed, (int, float)) and not isinstance(speed, bool) and math.isfinite(speed) and speed > 0):
+        raise _err(path, "run.speed", f"expected a finite number > 0, got {speed!r}")
     scenarios = tuple(_scenario(path, i, d) for i, d in enumerate(run.get("scenarios", ())))
     out = env.get("JITTERLOOP_OUT", raw.get("recorder", {}).get("out", "runs/service"))
     security = _security(path, raw, env)

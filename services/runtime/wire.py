@@ -267,7 +267,7 @@ def _check_report_fields(m: dict) -> None:
         _int(m, "records", 0)
 
 
-_REPORTS = ("hello", "ready", "started", "report", "final", "recorded", "error")
+_REPORTS = ("hello", "ready", "started", "report", "final", "recorded", "refused", "error")
 
 
 def check_report(m: dict, node: str | None = None) -> dict:

@@ -275,6 +275,7 @@ class NodeHost:
             node = self.factory(setup)
         except (TypeError, ValueError, KeyError, AttributeError) as exc:  # a setup no node can be built from
             self.drops.count("control_setup", repr(exc))
+            self._report.put(dumps({"op": "refused", "node": self.name, "run": run, "error": repr(exc)[:300]}))
             return
         self._served.add(run)
         self.node = node
@@ -587,6 +588,8 @@ class Coordinator:
             rep = self._next()
             if rep.get("op") == "error":
                 raise RuntimeError(f"coordinator: {rep.get('node', '?')} failed: {rep.get('error')}")
+            if rep.get("op") == "refused" and rep.get("run") == run:
+                raise RuntimeError(f"coordinator: {rep['node']} refused the setup of run {run}: {rep.get('error')}")
             if rep.get("run") != run or rep.get("op") != op:
                 continue
             if any(rep.get(k) != v for k, v in match.items()):
