@@ -25,7 +25,11 @@ import numpy as np
 from jitterloop.analysis.recording import RecordingError, runlogs
 from jitterloop.plant.lti import LtiPlant, PlantError
 
-__all__ = ["DataError", "Dataset", "NominalModel", "load_data", "load_csv", "load_mcap", "load_model", "dataset_from_arrays"]
+__all__ = ["DataError", "Dataset", "NominalModel", "load_data", "load_csv", "load_mcap", "load_model", "dataset_from_arrays",
+           "MAX_MODEL_ORDER"]
+
+#: Highest order of a nominal model (a 21st-order polynomial's roots are numerically meaningless here).
+MAX_MODEL_ORDER = 20
 
 
 class DataError(ValueError):
@@ -107,6 +111,8 @@ def load_csv(path, time: str = "t", input: str = "u", output: str = "y", referen
     ``reference`` is optional: used when present.
     """
     path = Path(path)
+    if path.exists() and not path.is_file():  # a device (/dev/zero), a pipe or a folder: never read forever
+        raise DataError(f"{path}: expected a regular file")
     try:
         with path.open(newline="") as fh:
             header = next(csv.reader(fh), None)
@@ -114,6 +120,10 @@ def load_csv(path, time: str = "t", input: str = "u", output: str = "y", referen
         raise DataError(f"{path}: no such file") from None
     except OSError as exc:
         raise DataError(f"{path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: expected a text CSV, got bytes that are not text (at byte {exc.start})") from None
+    except csv.Error as exc:  # a field over csv's limit (128 KiB), a NUL byte...
+        raise DataError(f"{path}, line 1: {exc}") from None
     if not header:
         raise DataError(f"{path}: expected a header row naming the columns, got an empty file")
     header = [h.strip().strip('"') for h in header]
@@ -130,18 +140,24 @@ def load_csv(path, time: str = "t", input: str = "u", output: str = "y", referen
     idx = [header.index(use[k]) for k in use]
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: expected a text CSV, got bytes that are not text (at byte {exc.start})") from None
     except ValueError as exc:
         # find the offending row and column for a one-line message
         with path.open(newline="") as fh:
             rows = csv.reader(fh)
             next(rows)
-            for line, row in enumerate(rows, start=2):
-                for role, j in zip(use, idx):
-                    try:
-                        float(row[j])
-                    except (ValueError, IndexError):
-                        got = row[j] if j < len(row) else "nothing"
-                        raise DataError(f"{path}, line {line}: column {use[role]!r}: expected a number, got {got!r}") from None
+            try:
+                for line, row in enumerate(rows, start=2):
+                    for role, j in zip(use, idx):
+                        try:
+                            float(row[j])
+                        except (ValueError, IndexError):
+                            got = row[j] if j < len(row) else "nothing"
+                            raise DataError(f"{path}, line {line}: column {use[role]!r}: expected a number, "
+                                            f"got {got[:40]!r}") from None
+            except csv.Error as exc:
+                raise DataError(f"{path}, line {rows.line_num}: {exc}") from None
         raise DataError(f"{path}: cannot parse it as numbers ({exc})") from None
     if data.shape[0] == 0:
         raise DataError(f"{path}: expected data rows after the header, got none")
@@ -216,10 +232,14 @@ def load_model(path) -> NominalModel:
         raise DataError(f"{path}: expected a [plant] table with num and den")
     for key in ("num", "den"):
         v = plant.get(key)
-        if not isinstance(v, list) or not v or not all(isinstance(c, (int, float)) for c in v):
-            raise DataError(f"{path}: plant.{key}: expected a list of numbers, got {v!r}")
+        if not isinstance(v, list) or not v or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                                       and np.isfinite(c) for c in v):
+            raise DataError(f"{path}: plant.{key}: expected a list of finite numbers, got {v!r}"[:300])
+    if len(plant["den"]) - 1 > MAX_MODEL_ORDER:
+        raise DataError(f"{path}: plant.den: expected a model of order at most {MAX_MODEL_ORDER}, "
+                        f"got order {len(plant['den']) - 1}")
     delay = plant.get("input_delay", 0.0)
-    if not isinstance(delay, (int, float)) or not np.isfinite(delay) or delay < 0:
+    if isinstance(delay, bool) or not isinstance(delay, (int, float)) or not np.isfinite(delay) or delay < 0:
         raise DataError(f"{path}: plant.input_delay: expected a number of seconds >= 0, got {delay!r}")
     unknown = sorted(set(plant) - {"num", "den", "input_delay"})
     if unknown:

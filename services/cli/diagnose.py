@@ -35,15 +35,32 @@ def _progress(total: int, desc: str, quiet: bool):
 def _cmd_diagnose(args) -> int:
     from jitterloop.analysis.diagnose import DEFAULT_CANDIDATES, diagnose, load_data, load_model
 
+    import numpy as np
+
     for flag, p in (("--json", args.json), ("--plot", args.plot), ("--rrd", args.rrd)):
         if p is not None and not p.parent.exists():
             raise CliError(f"{flag} {p}: folder {p.parent} does not exist")
+        if p is not None and p.exists():
+            raise CliError(f"{flag} {p}: exists: choose another name (nothing was overwritten)")
     data = load_data(args.data, time=args.time, input=args.input, output=args.output)
     model = load_model(args.model)
+    span = float(data.t[-1] - data.t[0])
+    if model.input_delay >= span:
+        raise CliError(f"{args.model}: plant.input_delay: expected less than the data's length ({span:g} s), "
+                       f"got {model.input_delay:g} s")
+    poles = np.roots(model.plant.den)
+    if np.any(poles.real > 0):
+        unstable = ", ".join(f"{p:.3g}" for p in poles[poles.real > 0])
+        unstable_note = f"the nominal model is unstable (pole(s) at s = {unstable}): "
+    else:
+        unstable_note = ""
     cands = DEFAULT_CANDIDATES if not args.candidates else tuple(c.strip() for c in args.candidates.split(","))
     tick, bar = _progress(len(cands), "diagnose", args.quiet)
     try:
         d = diagnose(data, model, candidates=cands, progress=tick)
+    except (np.linalg.LinAlgError, FloatingPointError, OverflowError) as exc:
+        raise CliError(f"{args.model}: plant: {unstable_note}its free-run simulation of {args.data} cannot be "
+                       f"fitted ({exc})") from None
     finally:
         if bar is not None:
             bar.close()

@@ -51,6 +51,10 @@ def _rerun_requirement() -> str:
         return "rerun-sdk>=0.41,<0.47"
 
 
+#: The first four bytes of every ``.rrd`` file (its stream header's FourCC).
+RRD_MAGIC = b"RRF2"
+
+
 def has_display(environ=None) -> bool:
     """Whether a GUI can open here (on Linux: ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set)."""
     env = os.environ if environ is None else environ
@@ -63,6 +67,11 @@ def _cmd_view(args) -> int:
     path = Path(args.recording)
     if not path.is_file():
         raise CliError(f"no recording {path}")
+    with path.open("rb") as fh:
+        magic = fh.read(4)
+    if magic != RRD_MAGIC:  # rerun itself logs the error and exits 0 on such a file
+        raise CliError(f"{path}: not a Rerun recording (expected an .rrd file starting with {RRD_MAGIC!r}, "
+                       f"got {magic!r})")
     rerun = rerun_executable()
     if args.print:
         proc = subprocess.run([rerun, "rrd", "print", *(["-v"] * args.verbose), str(path)])

@@ -86,3 +86,61 @@ def test_bad_service_configuration_through_the_command(tmp_path, capsys):
     f = tmp_path / "c.toml"
     f.write_text("zenoh = 5\n")
     _one_line_exit_2(capsys, ["service", "sensor", "--config", str(f)], "zenoh")
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory):
+    """One generated data set (data.csv, model.toml) to point diagnose at."""
+    d = tmp_path_factory.mktemp("cases")
+    assert main(["make-cases", str(d / "c"), "--effects", "none", "--plants", "first", "--loop", "open",
+                 "--quiet"]) == 0
+    return next((d / "c").iterdir())
+
+
+@pytest.mark.parametrize("model, field", [
+    ("num = [1.0]\nden = [1.0, 1.0]\ninput_delay = 1e12\n", "plant.input_delay"),
+    ("num = [1.0]\nden = [1.0, 1.0]\ninput_delay = true\n", "plant.input_delay"),
+    ("num = [1.0]\nden = [" + ", ".join(["1.0"] * 22) + "]\n", "plant.den"),
+    ("num = [true]\nden = [1.0, 1.0]\n", "plant.num"),
+    ("num = [1.0]\nden = [1.0, -1.0]\n", "unstable"),
+])
+def test_diagnose_bad_models(tmp_path, capsys, case, model, field):
+    m = tmp_path / "m.toml"
+    m.write_text("[plant]\n" + model)
+    err = _one_line_exit_2(capsys, ["diagnose", str(case / "data.csv"), "--model", str(m), "--json",
+                                    str(tmp_path / "o.json"), "--quiet"], field)
+    assert str(m) in err
+
+
+@pytest.mark.parametrize("content, what", [
+    (b"\xff\xfe\x00\x81garbage\n1,2,3\n", "not text"),
+    (b"t,u,y\n1," + b"a" * 140_000 + b",1\n", "field limit"),
+    (None, "regular file"),
+])
+def test_diagnose_bad_data(tmp_path, capsys, case, content, what):
+    data = tmp_path / "d.csv"
+    if content is None:
+        data = "/dev/zero"
+    else:
+        data.write_bytes(content)
+    err = _one_line_exit_2(capsys, ["diagnose", str(data), "--model", str(case / "model.toml"), "--json",
+                                    str(tmp_path / "o.json"), "--quiet"], str(data))
+    assert what in err
+
+
+@pytest.mark.parametrize("flag", ["--json", "--plot", "--rrd"])
+def test_diagnose_never_overwrites(tmp_path, capsys, case, flag):
+    outs = {"--json": tmp_path / "o.json", "--plot": tmp_path / "o.png", "--rrd": tmp_path / "o.rrd"}
+    outs[flag].write_text("keep")
+    argv = ["diagnose", str(case / "data.csv"), "--model", str(case / "model.toml"), "--quiet"]
+    for f, p in outs.items():
+        if f == "--json" or f == flag:
+            argv += [f, str(p)]
+    _one_line_exit_2(capsys, argv, flag)
+    assert outs[flag].read_text() == "keep"
+
+
+def test_view_print_on_garbage(tmp_path, capsys):
+    f = tmp_path / "g.rrd"
+    f.write_bytes(bytes(range(256)))
+    _one_line_exit_2(capsys, ["view", "--print", str(f)], "not a Rerun recording")
