@@ -86,6 +86,7 @@ def _emit(args, summary: dict) -> None:
 def _cmd_run(args) -> int:
     import json
 
+    from jitterloop.analysis.completeness import run_completeness
     from jitterloop.analysis.metrics import run_metrics
     from jitterloop.analysis.recording import read_recording, runlogs
 
@@ -140,8 +141,13 @@ def _cmd_run(args) -> int:
     add_service_logs(mcap, {p.stem.split("-", 1)[-1]: p for p in stack_logs})  # s<pid>x0-<service>.log
     log = runlogs(read_recording(mcap))
     m = run_metrics(log, scenario.preset)
+    health = run_completeness(log, scenario.n_samples, scenario.period)
     summary = {"recording": str(mcap), "ise": m.ise, "ise_continuous": m.ise_continuous, "diverged": m.diverged,
-               "params": m.params, "wall_s": time.perf_counter() - t0}
+               "params": m.params, "wall_s": time.perf_counter() - t0, **health.to_json()}
+    if not health.complete:  # the ISE of another experiment than the one asked for: never a number
+        summary["ise"] = summary["ise_continuous"] = None
+        for w in health.warnings:
+            print(f"jitterloop run: warning: {w}; the ISE is not reported", file=sys.stderr, flush=True)
     if args.clock == "wall":
         summary["timing"] = wall_clock_timing(mcap, args.speed)
     if args.can_mirror:  # the recorder's count (cumulative over its runs: one run here)

@@ -1,0 +1,33 @@
+"""analysis/completeness.py: a run that missed samples, commands or its clock says so (issue 15, item 4)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from jitterloop.analysis.completeness import run_completeness
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.experiment import run_inproc
+
+
+def test_a_fault_free_run_is_complete():
+    sc = Scenario("first", "rd100", 2, 0)
+    log = run_inproc(sc)
+    c = run_completeness(log, sc.n_samples, sc.period)
+    assert c.complete and c.taken == sc.n_samples and c.over_period == 0 and c.late == 0
+    assert c.to_json()["complete"] is True
+
+
+def test_missing_samples_late_samples_and_late_commands_are_each_named():
+    h = 1.0
+    k = np.arange(10)
+    t = k * h
+    t[7] += 0.8  # taken late
+    tau = np.full(10, 0.2)
+    tau[3] = 1.4  # past the next sample
+    tau[4] = np.nan  # never applied
+    c = run_completeness(SimpleNamespace(k=k, t=t, tau=tau), 12, h)
+    assert not c.complete
+    assert (c.taken, c.over_period, c.late) == (10, 2, 1)
+    text = " | ".join(c.warnings)
+    assert "10 of 12 samples" in text and "period or more" in text and "could not keep up" in text
+    assert c.to_json()["max_tau"] == 1.4
