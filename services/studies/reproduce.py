@@ -37,7 +37,7 @@ from jitterloop.plant.lti import preset
 
 from jitterloop.services.loop.scenario import Scenario, build_loop, paper_scenarios
 from jitterloop.services.runtime.inproc import InProcessRuntime
-from jitterloop.services.runtime.recording import RecordingWriter
+from jitterloop.services.runtime.recording import CHUNK_SIZE, RecordingWriter
 from jitterloop.services.deploy.launcher import run_stacks
 from jitterloop.services.deploy.service import recording_metadata, recording_name
 from jitterloop.services.studies.batch import batch_key, run_scenarios
@@ -88,10 +88,10 @@ def run_row(job: tuple) -> dict:
         stem = Path(rec_dir) / recording_name(index, scenario)
         meta = recording_metadata(scenario, index, "inproc", 1.0)
         rrd = stem.with_suffix(".rrd") if (rrd_all or scenario.seed == 0) else None
-        # a batch that can be re-run: no fsync, and chunks by size only (a live
-        # recorder keeps them small so that a crash costs little)
+        # a batch that can be re-run: no fsync, and chunks by size only, as small as a live recorder's
+        # (16 KiB: a cut anywhere loses at most the chunk it falls in; no slower than one large chunk)
         with RecordingWriter(stem.with_suffix(".mcap"), rrd, meta, durable=False,
-                             chunk_size=256 * 1024, chunk_span=1e9) as w:
+                             chunk_size=CHUNK_SIZE, chunk_span=1e9) as w:
             for node, rec in rt.telemetry:
                 w.add(node, rec)
         rel = os.path.relpath(stem.with_suffix(".mcap"), out)
