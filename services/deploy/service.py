@@ -152,8 +152,32 @@ class RecorderService:
         extra = {"config/services.toml": ("application/toml", self._config_text)} if self._config_text else None
         return RecordingWriter(mcap, rrd, meta, attachments=extra), {"mcap": str(mcap), "rrd": str(rrd)}
 
+    def _storage_fault(self, writer, run, paths: dict, exc: OSError) -> None:
+        """A write failed (``ENOSPC``, ``EIO``...): close what can be closed, say so, tell the coordinator.
+
+        The file keeps every chunk written before the failure (it reads back
+        with a warning up to its last complete chunk); the coordinator gets an
+        ``error`` report at once and ends the campaign with this message.
+        """
+        where = paths.get("mcap", str(self.out))
+        msg = (f"recorder: writing {where} failed ({exc.strerror or exc}): the recording of run {run} stopped "
+               "here; the file keeps what was written before")
+        print(msg, file=sys.stderr, flush=True)
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception:  # noqa: BLE001 - the disk is gone: what is on it stays readable
+                pass
+        self._report.put(dumps({"op": "error", "node": "recorder", "run": run, "error": msg}))
+        return None
+
     def serve(self) -> None:
-        """Record runs until the coordinator says ``exit``."""
+        """Record runs until the coordinator says ``exit``.
+
+        A write that fails (a full disk) stops the current run's recording
+        cleanly and is reported at once (:meth:`_storage_fault`); the
+        recorder goes on serving, so ``exit`` still ends it.
+        """
         self._report.put(dumps({"op": "hello", "node": "recorder"}))
         writer = None
         paths: dict = {}
@@ -187,61 +211,67 @@ class RecorderService:
             except WireError as exc:
                 self.drops.count(f"{kind}_{exc.reason}", f"{key}: {exc}")
                 continue
-            if kind == "tel":
-                if run is not None and msg.get("run") == run and writer is not None:
-                    add(msg)
-                elif run is None or msg.get("run", -1) > run:
-                    early.append(msg)  # telemetry that overtook its run's setup
-                    if len(early) > EARLY_LIMIT:  # bounded: a flood of future runs' telemetry cannot grow it
-                        early.pop(0)
-                        self.drops.count("tel_early_overflow", f"more than {EARLY_LIMIT} envelopes ahead of their setup")
-            else:
-                op = msg.get("op")
-                if msg.get("only") not in (None, "recorder"):
-                    continue  # a rejoin message for another host
-                if op == "exit":
-                    if writer is not None:
-                        writer.close()
-                    return
-                if op == "setup":
-                    if msg["run"] == run and msg.get("only") == "recorder":
-                        # a repeated rejoin setup (our ready was not seen): same file, answer again
+            try:
+                if kind == "tel":
+                    if run is not None and msg.get("run") == run and writer is not None:
+                        add(msg)
+                    elif run is None or msg.get("run", -1) > run:
+                        early.append(msg)  # telemetry that overtook its run's setup
+                        if len(early) > EARLY_LIMIT:  # bounded: a flood of future runs' telemetry cannot grow it
+                            early.pop(0)
+                            self.drops.count("tel_early_overflow", f"more than {EARLY_LIMIT} envelopes ahead of their setup")
+                else:
+                    op = msg.get("op")
+                    if msg.get("only") not in (None, "recorder"):
+                        continue  # a rejoin message for another host
+                    if op == "exit":
+                        if writer is not None:
+                            try:
+                                writer.close()
+                            except OSError as exc:
+                                self._storage_fault(None, run, paths, exc)
+                        return
+                    if op == "setup":
+                        if msg["run"] == run and msg.get("only") == "recorder":
+                            # a repeated rejoin setup (our ready was not seen): same file, answer again
+                            self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
+                            continue
+                        try:
+                            new = self._open(msg)
+                        except (TypeError, ValueError, KeyError) as exc:  # no scenario a run can come from
+                            self.drops.count("ctl_setup", repr(exc))
+                            self._report.put(dumps({"op": "refused", "node": "recorder", "run": msg["run"],
+                                                    "error": repr(exc)[:300]}))
+                            continue
+                        if writer is not None:
+                            writer.close()
+                        run, count, flush, ends, got = msg["run"], 0, None, {}, {}
+                        writer, paths = new
+                        for m in [m for m in early if m.get("run") == run]:
+                            add(m)
+                        early = [m for m in early if m.get("run", -1) > run]
                         self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
-                        continue
-                    try:
-                        new = self._open(msg)
-                    except (TypeError, ValueError, KeyError) as exc:  # no scenario a run can come from
-                        self.drops.count("ctl_setup", repr(exc))
-                        self._report.put(dumps({"op": "refused", "node": "recorder", "run": msg["run"],
-                                                "error": repr(exc)[:300]}))
-                        continue
-                    if writer is not None:
-                        writer.close()
-                    run, count, flush, ends, got = msg["run"], 0, None, {}, {}
-                    writer, paths = new
-                    for m in [m for m in early if m.get("run") == run]:
-                        add(m)
-                    early = [m for m in early if m.get("run", -1) > run]
-                    self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
-                elif op == "flush" and msg.get("run") == run:
-                    flush = msg.get("ends")
-                    if flush is None:  # a count only: wait for that many records
-                        flush = {None: int(msg["expected"])}
-            if flush is not None and writer is not None and all(
-                    (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
-                # records the hosts sent in this run that this file does not hold: lost in transit, or sent
-                # before this recorder started (a restart: they are in the earlier file)
-                missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
-                if missing:
-                    line = f"run {run}: {missing} telemetry record(s) of this run are not in {paths.get('mcap')}"
-                    print(f"recorder: {line}", file=sys.stderr, flush=True)
-                    writer.log("recorder", "WARNING", line)  # and in the file's own log
-                writer.close()
-                writer = None
-                mirrored = {} if self._mirror is None else {"mirrored": self._mirror.sent, "mirror_failed": self._mirror.failed}
-                self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
-                                        "missing": missing, **mirrored, **paths}))
-                flush = None
+                    elif op == "flush" and msg.get("run") == run:
+                        flush = msg.get("ends")
+                        if flush is None:  # a count only: wait for that many records
+                            flush = {None: int(msg["expected"])}
+                if flush is not None and writer is not None and all(
+                        (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
+                    # records the hosts sent in this run that this file does not hold: lost in transit, or sent
+                    # before this recorder started (a restart: they are in the earlier file)
+                    missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
+                    if missing:
+                        line = f"run {run}: {missing} telemetry record(s) of this run are not in {paths.get('mcap')}"
+                        print(f"recorder: {line}", file=sys.stderr, flush=True)
+                        writer.log("recorder", "WARNING", line)  # and in the file's own log
+                    writer.close()
+                    writer = None
+                    mirrored = {} if self._mirror is None else {"mirrored": self._mirror.sent, "mirror_failed": self._mirror.failed}
+                    self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
+                                            "missing": missing, **mirrored, **paths}))
+                    flush = None
+            except OSError as exc:  # a full disk, a failed write: stop this run's recording cleanly
+                writer, flush = self._storage_fault(writer, run, paths, exc), None
 
 
 def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, speed: float, on_run=None,
@@ -312,6 +342,9 @@ def run_service(name: str, config: ServiceConfig) -> int:
                 paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
                                      on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
                 print(f"coordinator: {len(paths)} runs recorded under {config.out}", flush=True)
+            except RuntimeError as exc:  # a service failed (a full disk at the recorder...) or the run stalled
+                print(f"coordinator: campaign stopped: {exc}", file=sys.stderr, flush=True)
+                return 1
             finally:
                 coord.exit()
                 coord.close()

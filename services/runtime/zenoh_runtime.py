@@ -362,6 +362,9 @@ class NodeHost:
                     inbox.setdefault((env["t"], env["r"]), []).append(((env["prio"], env["src"], env["seq"]), port, msg))
                 continue
             ctl = self._control_msg(payload)
+            if ctl is not None and ctl["op"] == "exit":  # the coordinator gave up on the run (a service failed)
+                self._q.put((kind, key, payload))  # handed back for serve()
+                return
             if ctl is None or ctl.get("run") != run:
                 continue
             op = ctl.get("op")
@@ -451,6 +454,9 @@ class NodeHost:
                 self._flush_telemetry(run)
                 continue
             ctl = self._control_msg(payload)
+            if ctl is not None and ctl["op"] == "exit":  # the coordinator gave up on the run
+                self._q.put((kind, key, payload))
+                return
             if ctl is not None and ctl.get("run") == run and ctl.get("op") == "stop":
                 self._final(run)
                 return

@@ -175,3 +175,35 @@ def test_telemetry_is_readable_only_by_the_recorder(stack):
         s.undeclare()
     assert rec["records"] > 0
     assert not [k for k in got if "/telemetry/" in k or "/clock/" in k], got[:5]
+
+
+def test_a_full_disk_stops_the_recording_cleanly_and_the_coordinator_says_so_at_once(tmp_path, monkeypatch):
+    """Attack 10: the recorder's writes fail with ENOSPC after a few chunks (as on a full disk)."""
+    import errno
+    import time
+
+    from jitterloop.services.runtime import recording
+
+    real = recording.RecordingWriter._flush_chunk
+    calls = {"n": 0}
+
+    def failing(self):
+        calls["n"] += 1
+        if calls["n"] > 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(self)
+
+    monkeypatch.setattr(recording.RecordingWriter, "_flush_chunk", failing)
+    st = Stack(tmp_path)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(RuntimeError, match="No space left on device"):
+            run_campaign(st.coord, K, [Scenario("first", "ref", 2, 0)], "virtual", 1.0)
+        assert time.monotonic() - t0 < 30  # at once, not after the 60 s stall guard
+        assert all(th.is_alive() for th in st.threads)  # the recorder still serves (and leaves on exit)
+    finally:
+        alive = st.close()
+    assert not alive and not st.errors
+    [mcap] = st.out.glob("*.mcap")
+    rec = read_recording(mcap)
+    assert rec.records and rec.metadata  # what was written before reads back
