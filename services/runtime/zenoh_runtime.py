@@ -587,11 +587,45 @@ class Coordinator:
             except WireError as exc:
                 self.drops.count(exc.reason, f"{key}: {exc}")
 
+    def _rejoin_observers(self, rep: dict | None) -> None:
+        """A restarted observer (the recorder after a kill -9) gets the current run's setup again.
+
+        Repeated every :data:`REJOIN_RETRY` s until it answers ``ready``
+        (its ``hello`` may overtake its subscriptions); it records the rest of
+        the run in a new file. The wall clock does the same for every host
+        in :meth:`run_wall`.
+        """
+        pending = self.__dict__.setdefault("_observer_rejoins", {})
+        current = getattr(self, "_current", None)
+        if rep is not None and current is not None:
+            node, op = rep.get("node"), rep.get("op")
+            if op == "hello" and node in self.observers:
+                pending[node] = 0.0
+                self.restarts = getattr(self, "restarts", {})
+                self.restarts[node] = self.restarts.get(node, 0) + 1
+            elif op == "ready" and node in pending and rep.get("run") == current[0]:
+                del pending[node]
+        now = time.monotonic()
+        for node, t_next in list(pending.items()):
+            if current is not None and t_next <= now:
+                self._setup.put(dumps({"op": "setup", "run": current[0], "only": node, **current[1]}))
+                pending[node] = now + REJOIN_RETRY
+
     def _gather(self, run: int, op: str, names, **match) -> dict[str, dict]:
         got: dict[str, dict] = {}
         want = set(names)
+        deadline = time.monotonic() + STALL_TIMEOUT
         while want - set(got):
-            rep = self._next()
+            try:
+                rep = self._next(timeout=REJOIN_RETRY if self.__dict__.get("_observer_rejoins") else
+                                 max(0.0, deadline - time.monotonic()))
+            except RuntimeTimeout:
+                if time.monotonic() >= deadline:
+                    raise
+                self._rejoin_observers(None)
+                continue
+            deadline = time.monotonic() + STALL_TIMEOUT
+            self._rejoin_observers(rep)
             if rep.get("op") == "error":
                 raise RuntimeError(f"coordinator: {rep.get('node', '?')} failed: {rep.get('error')}")
             if rep.get("op") == "refused" and rep.get("run") == run:

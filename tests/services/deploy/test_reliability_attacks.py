@@ -71,13 +71,16 @@ class Stack:
         self.errors = []
         ports = node_ports()
         self.hosts = [NodeHost(n, self.login(n), K, LINKS, make_factory(n), ports[n]) for n in NODE_NAMES]
-        self.recorder = RecorderService(self.login("recorder"), K, self.out)
+        self.recorder_session = self.login("recorder")
+        self.recorder = RecorderService(self.recorder_session, K, self.out)
         self.coord = Coordinator(self.login("coordinator"), K, node_kinds(), LINKS, observers=("recorder",))
         for h in self.hosts:
             h.wait_ready()
         self.recorder.wait_ready()
         self.threads = [threading.Thread(target=self._serve, args=(s,), daemon=True)
                         for s in self.hosts + [self.recorder]]
+        self.recorder_thread = "recorder-0"
+        self.threads[-1].name = self.recorder_thread
         for t in self.threads:
             t.start()
         self.coord.wait_hosts(timeout=30)
@@ -207,3 +210,47 @@ def test_a_full_disk_stops_the_recording_cleanly_and_the_coordinator_says_so_at_
     [mcap] = st.out.glob("*.mcap")
     rec = read_recording(mcap)
     assert rec.records and rec.metadata  # what was written before reads back
+
+
+def test_a_recorder_restarted_mid_run_records_the_rest_in_a_new_file(tmp_path):
+    """Attack 13 on the virtual clock: the recorder's session dies mid-run and a new recorder logs in."""
+    import time
+
+    st = Stack(tmp_path)
+    sc = Scenario("first", "ref", 2, 0, n_samples=400)
+    seen = threading.Event()
+
+    def watch():  # the first chunks on disk mark the run as under way
+        while not seen.is_set():
+            if any(f.stat().st_size > 2000 for f in st.out.glob("*.mcap")):
+                seen.set()
+            time.sleep(0.005)
+
+    threading.Thread(target=watch, daemon=True).start()
+    new = {}
+
+    def kill_and_restart():
+        seen.wait(30)
+        st.recorder.close()  # its subscriptions and report key go, as with kill -9
+        st.sessions[st.sessions.index(st.recorder_session)].close()
+        rec = RecorderService(st.login("recorder"), K, st.out)
+        rec.wait_ready()
+        new["rec"] = rec
+        t = threading.Thread(target=st._serve, args=(rec,), daemon=True)
+        t.start()
+        new["thread"] = t
+
+    killer = threading.Thread(target=kill_and_restart, daemon=True)
+    killer.start()
+    try:
+        [rec] = run_campaign(st.coord, K, [sc], "virtual", 1.0)
+    finally:
+        killer.join(timeout=30)
+        st.threads = [t for t in st.threads if t.name != st.recorder_thread] + [new["thread"]]
+        st.recorder = new["rec"]
+        alive = st.close()
+    assert not alive and not st.errors
+    assert rec["mcap"].endswith(".1.mcap")  # the first file is never touched again
+    second = read_recording(rec["mcap"])
+    assert len(second.channel("control")) > 0  # the rest of the run is recorded
+    assert st.coord.restarts.get("recorder") == 1
