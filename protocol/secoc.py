@@ -245,15 +245,34 @@ class SecOC:
             raise FreshnessMismatchError(
                 f"SecOC: counter {frame.data[4]} is not the freshness value {freshness} mod {COUNTER_MODULO}"
             )
+        # cantools' layout (:meth:`_sign_cantools`, tested equal) packed with plain bytes: the authenticator
+        # input is data id (u16, big-endian) | secured payload | full freshness (u64, big-endian); a frame
+        # costs a few microseconds instead of cantools' ~400 (bitstruct compiles its format on every call),
+        # so a flood of forged frames is cheap to refuse
         if fid in self._m1:
-            return bytes(apply_authenticator(frame.data, self._m1[fid], self._mac, freshness))
+            data = frame.data
+            mac = hmac.new(self._key, fid.to_bytes(2, "big") + data[:4] + freshness.to_bytes(8, "big"),
+                           hashlib.sha256).digest()
+            return data[:4] + bytes((freshness & 0xFF,)) + mac[:3]
         if fid in self._m2:
             value = int.from_bytes(frame.data, "little") & ~_M2_MAC_MASK
             plain = value.to_bytes(8, "little")
-            auth = compute_authenticator(plain, self._m2[fid], self._mac, freshness)
+            auth = hmac.new(self._key, fid.to_bytes(2, "big") + plain[:6] + freshness.to_bytes(8, "big"),
+                            hashlib.sha256).digest()
             mac = int.from_bytes(auth[:3], "big") >> (24 - M2_MAC_BITS)
             return (value | (mac << 41)).to_bytes(8, "little")
         raise BadFrameError(f"SecOC: id 0x{fid:03X} is not a secured M1 or M2 id")
+
+    def _sign_cantools(self, frame: CanFrame, freshness: int) -> bytes:
+        """:meth:`_sign` through ``cantools.autosar.secoc`` (the reference the fast path is tested against)."""
+        fid = frame.arbitration_id
+        if fid in self._m1:
+            return bytes(apply_authenticator(frame.data, self._m1[fid], self._mac, freshness))
+        value = int.from_bytes(frame.data, "little") & ~_M2_MAC_MASK
+        plain = value.to_bytes(8, "little")
+        auth = compute_authenticator(plain, self._m2[fid], self._mac, freshness)
+        mac = int.from_bytes(auth[:3], "big") >> (24 - M2_MAC_BITS)
+        return (value | (mac << 41)).to_bytes(8, "little")
 
     def protect(self, frame: CanFrame, freshness: int) -> CanFrame:
         """The frame with its truncated MAC (and, for M1, truncated FV) in place."""

@@ -34,6 +34,9 @@ from jitterloop.protocol.keys import LoopKeys
 __all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata",
            "safe_recording_stem"]
 
+#: Telemetry envelopes waiting to be written at most (a run sends a few hundred): beyond it they are dropped and
+#: counted (``queue_full``), so a flood cannot take the recorder's memory.
+RECORDER_QUEUE_LIMIT = 100_000
 #: Telemetry envelopes the recorder keeps for runs whose setup has not come yet (oldest dropped beyond it).
 EARLY_LIMIT = 1000
 #: A recording's file stem: one path chunk of letters, digits, '.', '_', '-', starting with a letter or digit.
@@ -115,13 +118,19 @@ class RecorderService:
                 self._config_text = None
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.drops = DropCounter("recorder")
+        self.queue_full = 0
         self._subs = [
-            session.declare_subscriber(keys.telemetry_all,
-                                       lambda s: self._q.put(("tel", str(s.key_expr), s.payload.to_bytes()))),
+            session.declare_subscriber(keys.telemetry_all, self._on_tel),
             session.declare_subscriber(keys.setup, lambda s: self._q.put(("ctl", str(s.key_expr), s.payload.to_bytes()))),
         ]
         self._report = session.declare_publisher(keys.report("recorder"))
         self._token = session.liveliness().declare_token(keys.alive("recorder"))
+
+    def _on_tel(self, sample) -> None:
+        if self._q.qsize() >= RECORDER_QUEUE_LIMIT:  # bounded: a flood cannot take the memory
+            self.queue_full += 1
+            return
+        self._q.put(("tel", str(sample.key_expr), sample.payload.to_bytes()))
 
     def wait_ready(self, timeout: float = 30.0) -> None:
         wait_matching([self._report], time.monotonic() + timeout, "recorder")

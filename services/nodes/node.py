@@ -21,7 +21,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["Send", "Step", "Node", "NO_STEP", "PRIORITY", "state_digest", "drop_frame", "drop_message"]
+__all__ = ["Send", "Step", "Node", "NO_STEP", "PRIORITY", "state_digest", "drop_frame", "drop_message",
+           "DROP_RECORD_INTERVAL"]
 
 #: Order of same-instant events (lower first): sample, bus, controller,
 #: actuator, plant, recorder. Runtimes break ties by this, then by
@@ -112,20 +113,38 @@ def drop_frame(node, now: float, exc: Exception) -> Step:
     return drop_message(node, now, getattr(exc, "reason", "invalid"), str(exc))
 
 
+#: Simulated seconds between two ``drop`` records of one reason from one node: drops in between are
+#: counted (exactly, in the node's state) and folded into the next record's ``count``, so a flood of bad
+#: frames cannot grow the recording without bound.
+DROP_RECORD_INTERVAL = 1.0
+
+
 def drop_message(node, now: float, reason: str, detail: str) -> Step:
-    """Count a refused message under ``reason`` and say why (a ``drop`` record).
+    """Count a refused message under ``reason`` and say why (a ``drop`` record, rate-limited).
 
     The count goes to ``node.state.dropped`` where the node's state has it
     (sensor, controller, actuator), else to ``node.dropped`` (a dict beside
     the state: the plant host's state is the physics, the bus's its queue).
+    The first drop of a reason makes a record at once; later ones at most
+    one record per :data:`DROP_RECORD_INTERVAL` of simulated time, whose
+    ``count`` says how many drops it stands for (the state's counts stay
+    exact).
     """
     if not hasattr(node.state, "dropped"):
         counts = getattr(node, "dropped", None)
         if counts is None:
             counts = node.dropped = {}
         counts[reason] = counts.get(reason, 0) + 1
-        return Step(telemetry=({"ch": "drop", "t": now, "node": node.name, "reason": reason, "detail": detail[:300]},))
-    counts = dict(node.state.dropped)
-    counts[reason] = counts.get(reason, 0) + 1
-    node.state = replace(node.state, dropped=tuple(sorted(counts.items())))
-    return Step(telemetry=({"ch": "drop", "t": now, "node": node.name, "reason": reason, "detail": detail[:300]},))
+    else:
+        counts = dict(node.state.dropped)
+        counts[reason] = counts.get(reason, 0) + 1
+        node.state = replace(node.state, dropped=tuple(sorted(counts.items())))
+    log = node.__dict__.setdefault("_drop_log", {})
+    last, pending = log.get(reason, (None, 0))
+    pending += 1
+    if last is not None and now - last < DROP_RECORD_INTERVAL:
+        log[reason] = (last, pending)
+        return Step()
+    log[reason] = (now, 0)
+    return Step(telemetry=({"ch": "drop", "t": now, "node": node.name, "reason": reason, "detail": detail[:300],
+                            "count": pending},))

@@ -68,11 +68,15 @@ from jitterloop.services.runtime.wire import (WireError, check_control, check_re
 from jitterloop.services.loop.wiring import Link
 
 __all__ = ["LoopKeys", "NodeHost", "Coordinator", "TelemetryCollector", "RuntimeTimeout", "wait_matching",
-           "DropCounter"]
+           "DropCounter", "QUEUE_LIMIT"]
 
 #: How long a host or the coordinator waits for the next message before it
 #: declares the run stuck (a liveness guard, never a correctness timing).
 STALL_TIMEOUT = 60.0
+#: Data messages a host holds unprocessed at most: beyond it an arriving data message is dropped and counted
+#: (``queue_full``; control messages always pass), so a flood of frames cannot delay a valid one by more than
+#: this many messages' work (about 40 ms here: well under a period) or grow the memory without bound.
+QUEUE_LIMIT = 1000
 #: Wall seconds between the coordinator's repeats of a rejoin setup until the
 #: restarted host answers ``ready`` (its subscriptions may reach the router
 #: after its ``hello`` does: the two travel on different lanes).
@@ -187,6 +191,7 @@ class NodeHost:
         self._token = session.liveliness().declare_token(keys.alive(name))
         self.node = None
         self.drops = DropCounter(f"node {name}")
+        self.queue_full = 0  # data messages refused by the bounded queue (counted on Zenoh's thread)
         #: this process's life of the host: telemetry and the final report carry it,
         #: so the recorder can tell a restarted host's records from its first life's
         self.instance = f"{name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
@@ -194,6 +199,9 @@ class NodeHost:
 
     # -- callbacks: hand off only -----------------------------------------
     def _on_data(self, sample) -> None:
+        if self._q.qsize() >= QUEUE_LIMIT:  # bounded: drop the newest, count it (a flood, not a run)
+            self.queue_full += 1
+            return
         self._q.put(("data", str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_control(self, sample) -> None:
@@ -201,8 +209,8 @@ class NodeHost:
 
     @property
     def dropped_payloads(self) -> int:
-        """Payloads refused so far (every reason)."""
-        return self.drops.total
+        """Payloads refused so far (every reason, the bounded queue's too)."""
+        return self.drops.total + self.queue_full
 
     def _control_msg(self, payload: bytes) -> dict | None:
         """A checked control message, or ``None`` (dropped and counted)."""
@@ -311,7 +319,8 @@ class NodeHost:
         self._flush_telemetry(run, last=True)
         self._report.put(dumps({"op": "final", "node": self.name, "run": run, "instance": self.instance,
                                 "telemetry": self._tel_seq, "dropped_payloads": self.dropped_payloads,
-                                "drops": dict(self.drops), "state": state_digest(self.node.state)}))
+                                "drops": {**self.drops, **({"queue_full": self.queue_full} if self.queue_full else {})},
+                                "state": state_digest(self.node.state)}))
 
     def _publish(self, step, T: float, r_next: int, run: int, counts: dict) -> None:
         if step.telemetry:

@@ -397,7 +397,7 @@ def run_chaos(name: str, scenario: Scenario | None = None, workdir=None, key: by
     for n, r in rt.telemetry:
         if r.get("ch") == "drop":
             key_ = f"{n}:{r['reason']}"
-            drops[key_] = drops.get(key_, 0) + 1
+            drops[key_] = drops.get(key_, 0) + r.get("count", 1)  # one record per second stands for count drops
     injected = dict(bus.injected)
     if plan.kill_at is not None:
         injected["controller_kills"] = 1

@@ -82,3 +82,25 @@ def test_key_file(tmp_path):
     f.write_text(KEY.hex() + "\n")
     assert load_key(f) == KEY
     assert "hidden" in repr(SecOC(KEY, CODEC)) and KEY.hex() not in repr(SecOC(KEY, CODEC))
+
+
+def test_the_fast_mac_path_equals_cantools_secoc_bit_for_bit():
+    """:meth:`SecOC._sign` packs plain bytes; ``cantools.autosar.secoc`` is the reference."""
+    import numpy as np
+
+    from jitterloop.protocol.codec import Codec
+    from jitterloop.protocol.frame import CanFrame
+    from jitterloop.protocol.secoc import SecOC
+
+    rng = np.random.default_rng(7)
+    codec = Codec()
+    sec = SecOC(rng.integers(0, 256, 16, dtype=np.uint8).tobytes(), codec)
+    for _ in range(300):
+        fv = int(rng.integers(0, 2**63)) * (2 if rng.random() < 0.5 else 1) % 2**64
+        for loop in ("l1", "l2"):
+            for frame in (codec.encode_sample(loop, float(rng.uniform(-2000, 2000)), fv % 256),
+                          codec.encode_actuation(loop, float(rng.uniform(-2000, 2000)), fv % 256)):
+                data = bytearray(frame.data)
+                data[5:] = rng.integers(0, 256, 3, dtype=np.uint8).tobytes()  # whatever the MAC bits hold
+                frame = CanFrame(frame.arbitration_id, bytes(data))
+                assert sec._sign(frame, fv) == sec._sign_cantools(frame, fv)

@@ -44,8 +44,9 @@ def test_controller_drops_by_reason_and_keeps_running():
         (bf(CODEC.encode_sample("l2", 1.0, 1), 1), "bad_frame"),  # another loop's M1
         (m1(0), "duplicate"),
     ]
-    for frame, reason in cases:
-        step = c.on_message(1, "rx", frame)
+    for i, frame_reason in enumerate(cases):  # a second apart: drop records are rate-limited per reason
+        frame, reason = frame_reason
+        step = c.on_message(1 + 2 * i, "rx", frame)
         assert drops(step) == [reason] and not step.sends
     assert c.on_message(2, "rx", m1(1)).sends
     assert c.on_message(3, "rx", m1(5)).sends  # 3 lost: accepted ahead

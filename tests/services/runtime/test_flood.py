@@ -1,0 +1,103 @@
+"""Floods are bounded (issue 15, item 3): a host's queue, the cost of a full queue, the drop records."""
+
+import time
+
+from jitterloop.protocol.codec import Codec
+from jitterloop.protocol.secoc import SecOC
+from jitterloop.services.loop.scenario import LINKS, Scenario
+from jitterloop.services.nodes.controller import ControllerNode
+from jitterloop.services.nodes.messages import BusFrame
+from jitterloop.services.nodes.node import DROP_RECORD_INTERVAL
+from jitterloop.services.runtime.distributed import make_factory, node_ports, scenario_setup
+from jitterloop.services.runtime.wire import dumps, encode_message
+from jitterloop.services.runtime.zenoh_runtime import QUEUE_LIMIT, NodeHost
+
+from jitterloop.protocol.keys import LoopKeys
+
+K = LoopKeys("fl")
+
+
+class _Sample:
+    def __init__(self, key, payload):
+        self.key_expr, self._p = key, payload
+        self.payload = self
+
+    def to_bytes(self):
+        return self._p
+
+
+class _Nothing:
+    def put(self, payload):
+        pass
+
+    def undeclare(self):
+        pass
+
+
+class FakeSession:
+    """Subscriber callbacks by key (the host's own code runs on them); publishers that keep nothing."""
+
+    def __init__(self):
+        self.subs = {}
+
+    def declare_subscriber(self, key, cb):
+        self.subs.setdefault(key, []).append(cb)
+        return _Nothing()
+
+    def declare_publisher(self, key):
+        return _Nothing()
+
+    def liveliness(self):
+        return self
+
+    def declare_token(self, key):
+        return _Nothing()
+
+    def inject_key(self, key, payload):
+        for cb in self.subs[key]:
+            cb(_Sample(key, payload))
+
+CODEC = Codec()
+SECOC = SecOC(bytes(range(16)), CODEC)
+
+
+def _forged(k):
+    frame = CODEC.encode_sample("l1", 0.5, k % 256)  # no MAC: every one fails the check
+    return BusFrame(frame, "sensor", k, 0.0, 0.0, 0.0)
+
+
+def test_a_flood_fills_a_bounded_queue_and_a_full_queue_costs_less_than_a_period():
+    sess = FakeSession()
+    host = NodeHost("controller", sess, K, LINKS, make_factory("controller"), node_ports()["controller"])
+    node = host.factory({"op": "setup", "run": 0, **scenario_setup(Scenario("second", "ref", 2, 0))})
+    node.secoc = SECOC
+    host.node = node
+    key = K.port("bus", "rx_controller")
+    payload = dumps({"run": 0, "t": 0.0, "r": 0, "src": "bus", "prio": 1, "seq": 0,
+                     "msg": encode_message(_forged(5))})
+    for _ in range(5 * QUEUE_LIMIT):  # 5000 wrong-MAC frames arrive faster than they are handled
+        sess.inject_key(key, payload)
+    assert host._q.qsize() == QUEUE_LIMIT and host.queue_full == 4 * QUEUE_LIMIT
+    t0 = time.perf_counter()
+    records = 0
+    while not host._q.empty():  # what the host does with a full queue before the next valid frame
+        _, k, p = host._q.get_nowait()
+        env, msg = host._decode_data(k, p, 0)
+        records += len(host._on_message(0.0, "rx", msg).telemetry)
+    took = time.perf_counter() - t0
+    h = Scenario("second", "ref", 2, 0).period
+    assert took < h, f"a full queue took {took:.3f} s to clear, more than a period ({h} s)"
+    assert dict(node.state.dropped)["mac"] == QUEUE_LIMIT
+    assert records == 1  # the same instant: one aggregated record, not a thousand
+
+
+def test_drop_records_are_one_per_interval_and_count_every_drop():
+    node = ControllerNode(Scenario("first", "ref", 2).controller_config(), codec=CODEC, secoc=SECOC)
+    recs = []
+    n = 500
+    for i in range(n):
+        recs += node.on_message(i * 0.01, "rx", _forged(i)).telemetry
+    assert dict(node.state.dropped)["mac"] == n  # exact
+    span = (n - 1) * 0.01
+    assert len(recs) <= span / DROP_RECORD_INTERVAL + 1
+    assert sum(r["count"] for r in recs) <= n and recs[0]["count"] == 1
