@@ -139,11 +139,21 @@ def _cmd_run(args) -> int:
 
     stack_logs = sorted((out / "services").glob("*.log"))
     add_service_logs(mcap, {p.stem.split("-", 1)[-1]: p for p in stack_logs})  # s<pid>x0-<service>.log
-    log = runlogs(read_recording(mcap))
+    recording = read_recording(mcap)
+    overload = recording.channel("bus_overload")
+    for rec in overload[:1]:
+        print(f"jitterloop run: warning: the bus is over capacity: {rec.get('detail')}", file=sys.stderr)
+    try:
+        log = runlogs(recording)
+    except ValueError as exc:
+        if overload:  # say why the loop has nothing to show
+            raise CliError(f"{mcap}: {exc}: the bus was over capacity ({overload[0].get('detail')})") from None
+        raise
     m = run_metrics(log, scenario.preset)
     health = run_completeness(log, scenario.n_samples, scenario.period)
     summary = {"recording": str(mcap), "ise": m.ise, "ise_continuous": m.ise_continuous, "diverged": m.diverged,
-               "params": m.params, "wall_s": time.perf_counter() - t0, **health.to_json()}
+               "params": m.params, "wall_s": time.perf_counter() - t0, **health.to_json(),
+               "bus_overload": overload[0].get("load") if overload else None}
     if not health.complete:  # the ISE of another experiment than the one asked for: never a number
         summary["ise"] = summary["ise_continuous"] = None
         for w in health.warnings:
@@ -255,9 +265,19 @@ def _run_shared_bus(args) -> int:
     meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order,
                                "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
     mcap = out / "recordings" / "shared-bus.mcap"
+    overload = []
+
+    def record(node, rec):
+        if rec.get("ch") == "bus_overload":
+            overload.append(rec)
+        writer.add(node, rec)
+
     with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
-        run = run_shared_bus(loops, DEFAULT_BACKGROUND, bitrate=args.bitrate, seed=args.seed, on_telemetry=writer.add)
+        run = run_shared_bus(loops, DEFAULT_BACKGROUND, bitrate=args.bitrate, seed=args.seed, on_telemetry=record)
     summary = {"recording": str(mcap), "bus": dict(run.stats), "loops": {}}
+    if overload:
+        summary["bus_overload"] = overload[0]["load"]
+        print(f"jitterloop run: warning: the bus is over capacity: {overload[0]['detail']}", file=sys.stderr)
     for sc in loops:
         log = run[sc.loop]
         m = run_metrics(log, sc.preset)

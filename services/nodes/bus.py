@@ -144,6 +144,7 @@ class CanBusNode:
         self._arb_at: float | None = None  # the pending arbitration event, if any
         self._bg_count: dict[str, int] = {}
         self.stats = {"delivered": 0, "errors": 0, "busy_time": 0.0, "late_injections": 0}
+        self._overloaded = False  # a bus_overload record was sent (once per run)
 
     @property
     def state(self):
@@ -179,10 +180,33 @@ class CanBusNode:
             t = src.offset if first else after + src.period
         self._push(t, "bg", i)
 
+    def background_load(self) -> float:
+        """Share of the bus the background traffic asks for, its frames counted without stuff bits.
+
+        ``sum(bits / (period * bitrate))`` over the sources, each frame at
+        its length before stuffing, ``47 + 8 s`` bits with the interframe
+        space (``s`` data bytes; sporadic sources at their mean rate): a
+        lower bound, so 1 or more is certainly over capacity. The queues then
+        grow without bound and the loop's own frames (lower priority than
+        ``BG_Fast``) may never go: ``on_start`` says so in a ``bus_overload``
+        record.
+        """
+        load = 0.0
+        for src in self.config.background:
+            s = self._codec.database.get_message_by_name(src.message).length
+            load += (47 + 8 * s) * self._tbit / src.period
+        return load
+
     # -- node callbacks --------------------------------------------------
     def on_start(self, now: float) -> Step:
         for i, src in enumerate(self.config.background):
             self._next_background(i, src, now, first=True)
+        load = self.background_load()
+        if load >= 1.0:  # said at once, in the recording: the run that follows measures a saturated bus
+            self._overloaded = True
+            return Step(wake=self._wake(), telemetry=({
+                "ch": "bus_overload", "t": now, "node": self.name, "load": load, "pending": 0,
+                "detail": f"background traffic asks for {100 * load:.0f} % of the bus"},))
         return Step(wake=self._wake())
 
     def on_message(self, now: float, port: str, bf: BusFrame) -> Step:
