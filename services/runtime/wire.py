@@ -201,7 +201,7 @@ def _check_grant(m: dict) -> None:
 
 
 def _check_setup(m: dict) -> None:
-    if not isinstance(m.get("scenario"), dict):
+    if "scenario" in m and not isinstance(m["scenario"], dict):  # a host's factory reads it (a toy loop has none)
         raise WireError(f"scenario: expected an object, got {m.get('scenario')!r}"[:300])
     if m.get("clock", "virtual") not in ("virtual", "wall"):
         raise WireError(f"clock: expected virtual or wall, got {m.get('clock')!r}"[:300])
