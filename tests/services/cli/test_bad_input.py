@@ -13,11 +13,20 @@ from jitterloop.services.deploy.service_config import ConfigError, load_service_
 
 
 def _one_line_exit_2(capsys, argv, field):
-    assert main(argv) == 2
+    """Exit 2 and one error line naming ``field`` (argparse's own checks print their usage above it)."""
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's type and choice checks
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert field in err, err
-    return err
+    assert "Traceback" not in err, err
+    lines = err.splitlines()
+    if lines[0].startswith("usage:"):
+        lines = [ln for ln in lines if ": error: " in ln]
+    assert len(lines) == 1, err
+    assert field in lines[0], err
+    return lines[0]
 
 
 @pytest.mark.parametrize("argv, field", [

@@ -14,7 +14,7 @@ def test_a_cut_in_the_first_two_thirds_keeps_what_came_before(tmp_path):
     whole = mcap.read_bytes()
     full = len(read_recording(mcap).records)
     kept = []
-    for frac in (0.2, 0.4, 0.66):
+    for frac in (0.4, 0.55, 0.66):  # the metadata and attachments come first
         cut = tmp_path / f"cut{frac}.mcap.part"
         cut.write_bytes(whole[: int(len(whole) * frac)])
         with warnings.catch_warnings():
