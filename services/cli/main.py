@@ -4,7 +4,8 @@
 has ``register(subparsers)``, which adds its parsers with
 ``set_defaults(func=...)``; a ``func`` raises :class:`CliError` (or a
 ``ValueError``/``OSError``) for user errors, printed as one line with exit
-status 2. Only the module of the command being run is imported, so a
+status 2; a run that fails (a ``RuntimeError``: a service, the recorder, a
+timeout) is one line with exit status 1. Only the module of the command being run is imported, so a
 service process starts in a fraction of a second; the top-level ``--help``
 imports none of them (it lists :data:`COMMAND_HELP`, which a test keeps equal
 to what the modules register), and the modules import their heavy
@@ -130,6 +131,9 @@ def main(argv=None) -> int:
     except (CliError, ValueError, OSError) as exc:
         print(f"jitterloop {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # the run itself failed (a service, the recorder, a timeout): said in one line
+        print(f"jitterloop {args.command}: failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"jitterloop {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -32,13 +32,11 @@ returns has the controller's and the actuator's signals only).
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
 from jitterloop.plant.discretize import _modal
-from jitterloop.plant.rls import FORGETTING_FACTOR
 from jitterloop.protocol.bit_timing import BitTiming
 from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, SIGNAL_SCALE
 from jitterloop.services.loop.scenario import Scenario, build_loop

@@ -23,3 +23,19 @@ def test_a_command_s_parser_imports_only_its_own_module():
     full = build_parser(None)
     sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
     assert list(sub.choices) == list(COMMANDS)
+
+
+def test_a_failed_run_is_one_line_and_exit_status_1(monkeypatch, capsys, tmp_path):
+    """A service or recorder failure reaches the user as one line, not a traceback."""
+    from jitterloop.services.cli.main import main
+    from jitterloop.services.studies import reproduce as rep
+
+    def fail(*a, **k):
+        raise RuntimeError("coordinator: recorder failed: writing x.mcap failed (No space left on device)")
+
+    monkeypatch.setattr(rep, "reproduce", fail)
+    status = main(["reproduce", "--seeds", "1", "--transport", "inproc", "--quiet", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 1
+    assert err.strip() == ("jitterloop reproduce: failed: coordinator: recorder failed: writing x.mcap failed "
+                           "(No space left on device)")

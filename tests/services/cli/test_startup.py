@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from jitterloop.services.cli.main import COMMAND_HELP, COMMANDS, EXIT_BROKEN_PIPE, build_parser
+from jitterloop.services.cli.main import COMMAND_HELP, COMMANDS, EXIT_BROKEN_PIPE
 
 #: What a command's parser must not import (each costs 0.2-1 s at start-up): they load inside the command.
 HEAVY = ("scipy", "matplotlib", "rerun", "zenoh", "mcap", "cantools", "can", "pyarrow", "control", "tqdm")

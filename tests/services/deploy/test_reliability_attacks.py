@@ -8,8 +8,6 @@ node in the very state of the fault-free in-process run (bit-identical: nothing 
 recorder's file inside its folder and readable, and every service still serving the next run.
 """
 
-import json
-import math
 import threading
 
 import pytest
