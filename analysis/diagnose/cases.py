@@ -24,6 +24,7 @@ import numpy as np
 from jitterloop.plant.effects import EffectStepper, make_effect, simulate_sampled
 from jitterloop.plant.lti import LtiPlant
 
+from jitterloop.analysis.diagnose.effects import registered
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel, dataset_from_arrays
 from jitterloop.analysis.diagnose.simulation import fit_percent
 
@@ -80,30 +81,7 @@ class Case:
 
 
 def _params(effect: str, m: float, h: float, su: float, sy: float, sign: float) -> dict:
-    if effect == "variable_delay":
-        return {"tau_mean": h * (0.15 + 0.35 * m)}
-    if effect == "dead_time":
-        return {"delay": h * (0.3 + 2.7 * m)}
-    if effect == "saturation":
-        top = 2.2 * su * (1.0 - 0.75 * m)
-        return {"u_min": -top * (0.9 + 0.2 * abs(sign)), "u_max": top}
-    if effect == "dead_zone":
-        return {"width": 0.8 * su * m}
-    if effect == "backlash":
-        return {"width": 1.5 * su * m}
-    if effect == "coulomb_friction":
-        return {"fc": 0.8 * su * m}
-    if effect == "quantization":
-        return {"step": 0.6 * sy * m}
-    if effect == "actuator_lag":
-        return {"time_constant": h * (0.3 + 8.0 * m)}
-    if effect == "gain_mismatch":
-        return {"gain_ratio": 1.0 + sign * 0.5 * m}
-    if effect == "sensor_offset":
-        return {"offset": sign * 0.6 * sy * m}
-    if effect == "packet_loss":
-        return {"loss_rate": 0.04 + 0.3 * m}
-    raise ValueError(f"no generator for effect {effect!r}")
+    return registered(effect).case_parameters(m, h, su, sy, sign)
 
 
 def _reference(n: int, h: float, tau_p: float, rng) -> np.ndarray:

@@ -24,7 +24,8 @@ import numpy as np
 from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
 from jitterloop.plant.effects import DeadTime, VOCABULARY
 
-from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, predict_candidate, refit_loss_rate
+from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, predict_candidate
+from jitterloop.analysis.diagnose.effects import EvidenceContext, registered
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel
 from jitterloop.analysis.diagnose.explain import explain
 from jitterloop.analysis.diagnose.residual import (
@@ -38,7 +39,7 @@ from jitterloop.analysis.diagnose.residual import (
     signal_correlations,
 )
 from jitterloop.analysis.diagnose.result import CandidateResult, Diagnosis, Evidence
-from jitterloop.analysis.diagnose.select import HETERO_P, MIN_GAIN, TIE, rank, score
+from jitterloop.analysis.diagnose.select import MIN_GAIN, rank, score
 from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
 
 __all__ = ["diagnose", "MAX_FIT", "DEFAULT_CANDIDATES"]
@@ -107,28 +108,25 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     results = []
     hetero_p = 1.0
     for name in candidates:
+        hooks = registered(name)
         f = fit_candidate(name, est)
         if progress is not None:
             progress(name)
         if f is None:
             continue
-        yv, facts = predict_candidate(f, val)
+        yv, facts = hooks.predict(f, val)
         rv = val.y - yv
-        sse = float(rv @ rv)
-        k = f.n_params + (0.5 * facts.get("lost", 0) if name == "packet_loss" else 0)
-        if name == "quantization":
-            # the rounding error (variance step^2 / 12) is explained once the quantiser is known
-            sse = min(sse, max(sse0 - val.n * f.parameters["step"] ** 2 / 12.0, 1e-12 * sse0))
-        sc = score(sse0, sse, k, n_eff)
+        sse = hooks.held_out_sse(f, float(rv @ rv), sse0, val.n)
+        sc = score(sse0, sse, hooks.complexity(f, facts), n_eff)
         eligible, note = True, ""
         if sse > (1.0 - MIN_GAIN) * sse0:
             note = f"removes less than {100 * MIN_GAIN:.0f} % of the residual energy"
         fitted[name] = (f, yv)
         results.append([name, f, fit_percent(val.y, yv), sc, eligible, note])
-    # evidence for telling a variable delay from a constant one
-    if "variable_delay" in fitted or "dead_time" in fitted:
-        f = fitted.get("variable_delay", fitted.get("dead_time"))[0]
-        tau = f.parameters.get("tau_mean", f.parameters.get("delay", 0.0))
+    # evidence for telling a variable delay from a constant one, from the first fitted delay candidate
+    delayed = [fitted[r[0]][0] for r in results if registered(r[0]).delay_evidence]
+    if delayed:
+        tau = registered(delayed[0].effect).delay_of(delayed[0])
         both = _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT))
         rb = both.y - predict(both, (DeadTime(tau),))
         a_d, d_d = _denominator(model, h, tau)
@@ -140,22 +138,17 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         # against 7e-5-0.05 on the plain residual; docs/diagnosis.md)
         if float(rb @ rb) > 1e-20 * float(both.y @ both.y):  # an exact fit has no variance to test
             hetero_p = heteroscedasticity(rb, du, list(range(1 + d_d, 2 + order + d_d)), ma_order=0)
-    for row in results:
-        name, f = row[0], row[1]
-        if name == "variable_delay" and hetero_p >= HETERO_P:
-            row[4], row[5] = False, ("no delay variation: the output error's variance does not grow with du^2 "
-                                     f"(p = {hetero_p:.2g})")
-        if name == "dead_time" and hetero_p < HETERO_P and f.parameters["delay"] < h:
-            row[4], row[5] = False, f"delay varies: the output error's variance grows with du^2 (p = {hetero_p:.2g})"
-    bonus = TIE * np.log(n_eff)
+    ctx = EvidenceContext(h, hetero_p, n_eff)
     rows = []
     for r in results:
+        hooks = registered(r[0])
+        ok, why = hooks.evidence(r[1], ctx)
+        if not ok:
+            r[4], r[5] = False, why
         s = r[3]
-        # the delay-variation evidence (output error variance growing with du^2) is worth
-        # TIE ln(n_eff): a short lag fits like a short delay, and this decides
-        # near ties; it counts only for a candidate that already pays its way
-        if r[0] == "variable_delay" and r[4] and not r[5] and np.isfinite(s) and s > 0:
-            s = s + bonus
+        # evidence bonuses count only for a candidate that already pays its way
+        if r[4] and not r[5] and np.isfinite(s) and s > 0:
+            s = s + hooks.bonus(ctx)
         rows.append(CandidateResult(r[0], dict(r[1].parameters), r[2], s, r[4], r[5]))
     cands = rank(rows)
     best = next((c for c in cands if c.eligible and c.score > 0 and not c.note), None)
@@ -170,13 +163,11 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         return Diagnosis(False, "none", {}, text, tuple(located), fit_before, fit_before, tuple(cands), ev,
                          tuple(full.base_effects()), data.t, data.u, data.y, y_nom, y_nom, n_est)
     f, yv = fitted[best.effect]
-    params = dict(best.parameters)
-    if best.effect == "packet_loss":
-        # selected on the held-out half; the reported rate is then re-estimated on the whole record
-        # (estimation + validation parts), twice the observable commands; fit_after stays the held-out
-        # fit of the estimation-half model
-        f = refit_loss_rate(f, _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT)))
-        params = dict(f.parameters)
+    # selected on the held-out half; an effect may then re-estimate its parameters on the estimation and
+    # validation parts together (packet_loss: twice the observable commands); fit_after stays the held-out
+    # fit of the estimation-half model
+    f = registered(best.effect).refit(f, _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT)))
+    params = dict(f.parameters)
     y_aug, _ = predict_candidate(f, full)
     ev = Evidence(resid_after=resid_test(data.y - y_aug, data.u), **evidence_kwargs)
     text = explain(best.effect, params, fit_before, best.fit, ev, located, h)

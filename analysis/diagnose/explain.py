@@ -1,24 +1,14 @@
-"""Plain-words explanation of a diagnosis."""
+"""Plain-words explanation of a diagnosis.
+
+The words for each effect (what it is, its size, a remark on its evidence)
+come from its hooks in :mod:`jitterloop.analysis.diagnose.effects`.
+"""
 
 from __future__ import annotations
 
-__all__ = ["explain"]
+from jitterloop.analysis.diagnose.effects import registered
 
-_WHAT = {
-    "variable_delay": "a variable sampling-to-actuation delay (each command applied a random time after its sample, the paper's effect)",
-    "dead_time": "a constant dead time between command and actuation",
-    "saturation": "actuator saturation (the applied input is clipped)",
-    "dead_zone": "an actuator dead zone (small commands do nothing)",
-    "backlash": "backlash (play) between command and actuator",
-    "coulomb_friction": "Coulomb friction opposing the velocity at the plant input",
-    "quantization": "quantisation of the measured output",
-    "actuator_lag": "unmodelled first-order actuator dynamics in series",
-    "gain_mismatch": "a wrong static gain",
-    "sensor_offset": "a constant sensor offset",
-    "packet_loss": "lost actuation messages (the actuator holds its last value)",
-    "output_saturation": "a hard limit on the measured output",
-    "static_output_nonlinearity": "a curved (quadratic) static output characteristic",
-}
+__all__ = ["explain"]
 
 _SIGNAL = {
     "u": "the input u",
@@ -29,20 +19,6 @@ _SIGNAL = {
     "y_velocity": "the output velocity",
     "grid": "the sampling grid",
 }
-
-
-def _size(effect: str, p: dict, h: float) -> str:
-    if effect == "variable_delay":
-        return f"mean delay {p['tau_mean']:.4g} s = {p['tau_mean'] / h:.2f} h"
-    if effect == "dead_time":
-        return f"delay {p['delay']:.4g} s = {p['delay'] / h:.2f} h"
-    if effect == "saturation":
-        return f"limits [{p['u_min']:.4g}, {p['u_max']:.4g}]"
-    if effect == "gain_mismatch":
-        return f"true gain {p['gain_ratio']:.3g} times the nominal"
-    if effect == "packet_loss":
-        return f"about {100 * p['loss_rate']:.1f} % of commands lost"
-    return ", ".join(f"{k} = {v:.4g}" for k, v in p.items())
 
 
 def explain(effect, params, fit_before, fit_after, evidence, located, h, best_rejected=None) -> str:
@@ -71,15 +47,9 @@ def explain(effect, params, fit_before, fit_after, evidence, located, h, best_re
         return (f"No effect of the vocabulary explains the mismatch: none improves the held-out fit "
                 f"({fit_before:.1f} %) enough to pay for its parameters, yet {test}, so structure remains "
                 f"unexplained (model order or a physics outside the library){where}.{extra}")
-    text = (f"The nominal model leaves out {_WHAT.get(effect, effect)}: {_size(effect, params, h)}. "
+    hooks = registered(effect)
+    text = (f"The nominal model leaves out {hooks.what or effect}: {hooks.size(params, h)}. "
             f"Evidence: {test}; {follows}{where}. Adding it raises the held-out fit from {fit_before:.1f} % "
             f"to {fit_after:.1f} %.")
-    if effect == "variable_delay":
-        text += (f" The output error's variance grows with du^2 (Breusch-Pagan p = {evidence.hetero_p:.2g}), which a "
-                 "constant delay would not do; the augmented model is model 2's fractional dead-time at the mean delay.")
-    if effect == "quantization":
-        text += f" The measured values lie on a lattice of step {params['step']:.4g}."
-    if effect == "packet_loss":
-        text += (" The rate is re-estimated on the whole record after selection; the fit after is the held-out "
-                 "fit of the estimation-half model.")
+    text += hooks.remark(params, evidence)
     return text

@@ -1,0 +1,32 @@
+"""Diagnosis hooks of ``backlash`` (:class:`jitterloop.plant.effects.Backlash`).
+
+Fitted by a grid of play widths ``0..0.8 ptp(u)`` and bounded Brent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jitterloop.plant.effects import Backlash
+
+from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, scalar_fit
+
+__all__ = ["BacklashHooks"]
+
+
+class BacklashHooks(DiagnosisEffect):
+    """Play of ``width`` between command and actuator."""
+
+    name = "backlash"
+    what = "backlash (play) between command and actuator"
+
+    def fit(self, seg):
+        span = float(np.ptp(seg.u)) or 1.0
+        w = scalar_fit(seg, lambda v: (Backlash(max(v, 0.0)),), span * np.linspace(0, 0.8, 17))
+        return Fitted(self.name, {"width": w}, (Backlash(w),), 1)
+
+    def case_parameters(self, m, h, su, sy, sign):
+        return {"width": 1.5 * su * m}
+
+
+register(BacklashHooks())

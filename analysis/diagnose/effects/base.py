@@ -1,0 +1,213 @@
+"""The shape of a diagnosis effect, and the registry that holds them.
+
+A diagnosis effect (:class:`DiagnosisEffect`) is everything the diagnosis
+needs to know about one effect of :mod:`jitterloop.plant.effects`, in one
+module of this package: how to fit it (``fit``), how to predict with it on
+data it did not see (``predict``), what it costs (``complexity``), what
+evidence rules it in or out (``evidence``, ``bonus``), how to say it
+(``what``, ``size``, ``remark``), how the case generator conceals it
+(``case_parameters``) and what to do once it is chosen (``refit``). The
+defaults suit a deterministic effect with a fixed number of parameters;
+an effect module overrides what differs and calls :func:`register`.
+
+Adding an effect to the diagnosis is one module: write the effect's value
+type in :mod:`jitterloop.plant.effects`, then a subclass here, registered
+and imported by :mod:`jitterloop.analysis.diagnose.effects`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from jitterloop.plant.effects import EffectError
+
+from jitterloop.analysis.diagnose.simulation import Segment, predict
+
+__all__ = ["Fitted", "DiagnosisEffect", "REGISTRY", "register", "registered", "EvidenceContext",
+           "segment_sse", "scalar_fit", "u_scale"]
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """A fitted candidate.
+
+    Attributes
+    ----------
+    effect : str
+        Vocabulary name.
+    parameters : dict
+        Its parameters (vocabulary names).
+    effects : tuple
+        The effect objects to add to the nominal model for simulation.
+    n_params : int
+        Free parameters (for the selection penalty).
+    extra : dict
+        Candidate-specific state (noise level of the loss decoder...).
+    """
+
+    effect: str
+    parameters: dict
+    effects: tuple
+    n_params: int
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EvidenceContext:
+    """What the evidence hooks may look at.
+
+    Attributes
+    ----------
+    h : float
+        Sampling period (s).
+    hetero_p : float
+        Breusch-Pagan p-value of the mean-delay output error against ``du^2``
+        (1.0 when no delay candidate was fitted).
+    n_eff : float
+        Effective samples of the nominal held-out residual.
+    """
+
+    h: float
+    hetero_p: float
+    n_eff: float
+
+
+class DiagnosisEffect:
+    """Hooks of one effect in the diagnosis (override what differs).
+
+    Class attributes
+    ----------------
+    name : str
+        The vocabulary word (as :data:`jitterloop.plant.effects.EFFECTS`).
+    what : str
+        The phrase of the explanation ("a constant dead time between ...").
+    delay_evidence : bool
+        The fitted effect carries a mean delay (``delay_of``) from which the
+        delay-variation evidence (:attr:`EvidenceContext.hetero_p`) is computed.
+    """
+
+    name: str = ""
+    what: str = ""
+    delay_evidence: bool = False
+
+    # -- fitting and prediction ------------------------------------------------------------
+    def applies(self, seg: Segment) -> bool:
+        """Whether the effect can act on this plant at all (default: yes)."""
+        return True
+
+    def fit(self, seg: Segment) -> Fitted | None:
+        """Fit on ``seg``; ``None`` when the data show the effect cannot be there."""
+        raise NotImplementedError
+
+    def predict(self, fitted: Fitted, seg: Segment) -> tuple[np.ndarray, dict]:
+        """Free-run prediction on ``seg`` and per-segment facts (default: simulate the effects)."""
+        return predict(seg, fitted.effects), {}
+
+    def complexity(self, fitted: Fitted, facts: dict) -> float:
+        """Parameters paid for in the score (default ``n_params``)."""
+        return float(fitted.n_params)
+
+    def held_out_sse(self, fitted: Fitted, sse: float, sse0: float, n: int) -> float:
+        """The held-out sum of squares credited to the candidate (default: as measured)."""
+        return sse
+
+    def delay_of(self, fitted: Fitted) -> float:
+        """Mean delay (s) of a ``delay_evidence`` effect."""
+        return 0.0
+
+    # -- evidence --------------------------------------------------------------------------
+    def evidence(self, fitted: Fitted, ctx: EvidenceContext) -> tuple[bool, str]:
+        """``(eligible, note)``: whether the evidence rules the candidate out (default: eligible)."""
+        return True, ""
+
+    def bonus(self, ctx: EvidenceContext) -> float:
+        """Score added to an eligible candidate with a positive score (default 0)."""
+        return 0.0
+
+    def refit(self, fitted: Fitted, seg: Segment) -> Fitted:
+        """Re-estimate the chosen candidate on more data (default: keep it)."""
+        return fitted
+
+    # -- words -----------------------------------------------------------------------------
+    def size(self, params: dict, h: float) -> str:
+        """The fitted size in words (default ``name = value`` pairs)."""
+        return ", ".join(f"{k} = {v:.4g}" for k, v in params.items())
+
+    def remark(self, params: dict, evidence) -> str:
+        """A sentence appended to the explanation (default none)."""
+        return ""
+
+    # -- the case generator ----------------------------------------------------------------
+    def case_parameters(self, m: float, h: float, su: float, sy: float, sign: float) -> dict:
+        """Parameters of size ``m`` in ``[0, 1]`` for the generator (:mod:`..cases`).
+
+        ``su``, ``sy``: spreads of the nominal input and output; ``sign``: a
+        drawn ``+-1``.
+        """
+        raise ValueError(f"no generator for effect {self.name!r}")
+
+
+#: Every diagnosis effect by name, in registration order (the order candidates are tried).
+REGISTRY: dict[str, DiagnosisEffect] = {}
+
+
+def register(effect: DiagnosisEffect) -> DiagnosisEffect:
+    """Add ``effect`` to :data:`REGISTRY` (a duplicate name is an error)."""
+    if not effect.name:
+        raise ValueError("a diagnosis effect needs a name")
+    if effect.name in REGISTRY:
+        raise ValueError(f"diagnosis effect {effect.name!r} registered twice")
+    REGISTRY[effect.name] = effect
+    return effect
+
+
+def registered(name: str) -> DiagnosisEffect:
+    """The registered effect ``name``; an unknown name lists the valid ones."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown candidate {name!r}; valid: {', '.join(REGISTRY)}") from None
+
+
+# -- helpers shared by the fitters -------------------------------------------------------------
+
+
+def segment_sse(seg: Segment, effects, lost=None) -> float:
+    """Sum of squares of the free-run error of nominal + ``effects``; ``inf`` on failure."""
+    try:
+        r = seg.y - predict(seg, effects, lost=lost)
+    except (EffectError, np.linalg.LinAlgError):
+        return float("inf")
+    v = float(r @ r)
+    return v if np.isfinite(v) else float("inf")
+
+
+def scalar_fit(seg: Segment, make, grid) -> float:
+    """Grid, then bounded Brent between the best point's neighbours.
+
+    Parameters
+    ----------
+    seg : Segment
+    make : callable
+        ``make(value) -> effects``.
+    grid : array_like
+        Increasing trial values (guards against local minima).
+    """
+    grid = np.asarray(grid, float)
+    costs = np.array([segment_sse(seg, make(g)) for g in grid])
+    i = int(np.argmin(costs))
+    lo = grid[max(i - 1, 0)]
+    hi = grid[min(i + 1, grid.size - 1)]
+    if hi <= lo:
+        return float(grid[i])
+    res = minimize_scalar(lambda v: segment_sse(seg, make(v)), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-6 * max(abs(hi), 1e-12)})
+    return float(res.x) if res.fun <= costs[i] else float(grid[i])
+
+
+def u_scale(seg: Segment) -> float:
+    """``max |u|`` of the segment (1 for an all-zero input)."""
+    return float(np.max(np.abs(seg.u))) or 1.0

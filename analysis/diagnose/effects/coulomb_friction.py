@@ -1,0 +1,41 @@
+"""Diagnosis hooks of ``coulomb_friction`` (:class:`jitterloop.plant.effects.CoulombFriction`).
+
+Applies only where the input accelerates a velocity (first-order velocity
+plants, or relative degree two); fitted by a grid of levels
+``0..0.9 max|u|`` and bounded Brent on the exact hybrid simulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jitterloop.plant.effects import CoulombFriction, EffectError
+
+from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, scalar_fit, u_scale
+
+__all__ = ["CoulombFrictionHooks"]
+
+
+class CoulombFrictionHooks(DiagnosisEffect):
+    """A force ``-fc sign(v)`` at the plant input, with stick-slip."""
+
+    name = "coulomb_friction"
+    what = "Coulomb friction opposing the velocity at the plant input"
+
+    def applies(self, seg):
+        try:
+            CoulombFriction(0.1).velocity_row(seg.plant)
+            return True
+        except EffectError:
+            return False
+
+    def fit(self, seg):
+        s = u_scale(seg)
+        fc = scalar_fit(seg, lambda v: (CoulombFriction(max(v, 0.0)),), s * np.linspace(0, 0.9, 10))
+        return Fitted(self.name, {"fc": fc}, (CoulombFriction(fc),), 1)
+
+    def case_parameters(self, m, h, su, sy, sign):
+        return {"fc": 0.8 * su * m}
+
+
+register(CoulombFrictionHooks())

@@ -1,0 +1,32 @@
+"""Diagnosis hooks of ``dead_zone`` (:class:`jitterloop.plant.effects.DeadZone`).
+
+Fitted by a grid of widths ``0..0.9 max|u|`` and bounded Brent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jitterloop.plant.effects import DeadZone
+
+from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, scalar_fit, u_scale
+
+__all__ = ["DeadZoneHooks"]
+
+
+class DeadZoneHooks(DiagnosisEffect):
+    """Commands smaller than ``width`` do nothing."""
+
+    name = "dead_zone"
+    what = "an actuator dead zone (small commands do nothing)"
+
+    def fit(self, seg):
+        s = u_scale(seg)
+        w = scalar_fit(seg, lambda v: (DeadZone(max(v, 0.0)),), s * np.linspace(0, 0.9, 19))
+        return Fitted(self.name, {"width": w}, (DeadZone(w),), 1)
+
+    def case_parameters(self, m, h, su, sy, sign):
+        return {"width": 0.8 * su * m}
+
+
+register(DeadZoneHooks())

@@ -1,0 +1,39 @@
+"""Diagnosis hooks of ``gain_mismatch`` (:class:`jitterloop.plant.effects.GainMismatch`).
+
+The output is linear in the gain ratio and the initial state: closed-form
+least squares.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jitterloop.plant.effects import GainMismatch, sampled_response
+
+from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
+
+__all__ = ["GainMismatchHooks"]
+
+
+class GainMismatchHooks(DiagnosisEffect):
+    """The plant's static gain times ``gain_ratio``."""
+
+    name = "gain_mismatch"
+    what = "a wrong static gain"
+
+    def fit(self, seg):
+        base = seg.base_effects()
+        r = sampled_response(seg.plant, seg.h, seg.u, base, u_init=float(seg.u[0]), O=seg.free(seg.plant))
+        M = np.column_stack([r.y_forced, r.O])
+        coef, *_ = np.linalg.lstsq(M, seg.y, rcond=None)
+        g = float(coef[0]) if abs(coef[0]) > 1e-9 else 1e-9
+        return Fitted(self.name, {"gain_ratio": g}, (GainMismatch(g),), 1)
+
+    def size(self, p, h):
+        return f"true gain {p['gain_ratio']:.3g} times the nominal"
+
+    def case_parameters(self, m, h, su, sy, sign):
+        return {"gain_ratio": 1.0 + sign * 0.5 * m}
+
+
+register(GainMismatchHooks())

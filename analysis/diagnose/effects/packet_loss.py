@@ -1,0 +1,258 @@
+"""Diagnosis hooks of ``packet_loss`` (:class:`jitterloop.plant.effects.PacketLoss`).
+
+Which commands were lost is latent; EM alternates a mean-field posterior of
+every command's loss (:func:`loss_posteriors`, the pulse each loss leaves in
+the next outputs against white noise) with the rate that maximises the
+marginal likelihood of that evidence (:func:`loss_rate_ml`), counting only
+commands whose loss would change the applied input; the prediction on other
+data uses the posterior-mean applied input. The candidate pays
+``ln(n_eff) / 2`` for every loss it decodes on the held-out part, and once
+chosen its rate is re-estimated on the whole record (:func:`refit_loss_rate`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.signal import lfilter
+
+from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
+from jitterloop.plant.effects import PacketLoss
+
+from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
+from jitterloop.analysis.diagnose.simulation import Segment, predict
+
+__all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml", "decode_losses",
+           "refit_loss_rate"]
+
+
+def _pulse_response(seg: Segment, n: int) -> tuple[np.ndarray, int]:
+    """Output response to a one-sample unit pulse on the applied input, and whole-sample delay."""
+    disc = discretize(seg.plant, seg.h, seg.input_delay)
+    d = disc.whole_samples
+    frac = discretize(seg.plant, seg.h, seg.input_delay - d * seg.h) if d else disc
+    a, b = delayed_arx_polynomials(frac, seg.plant.C)
+    imp = np.zeros(n)
+    imp[0] = 1.0
+    g = lfilter(b, a, imp)
+    keep = np.flatnonzero(np.abs(g) > 1e-6 * (np.max(np.abs(g)) or 1.0))
+    L = int(keep[-1]) + 1 if keep.size else 1
+    return g[: max(L, 2)], d
+
+
+@dataclass(frozen=True)
+class LossPosterior:
+    """Per-command posterior of the latent losses (:func:`loss_posteriors`).
+
+    Attributes
+    ----------
+    q : ndarray
+        Posterior probability that command ``k`` was lost.
+    delta : ndarray
+        Change of the applied input a loss of ``k`` would make,
+        ``E[u_applied(k-1)] - u(k)``; zero where a loss is unobservable.
+    log_lr : ndarray
+        Log likelihood ratio ``ln p(y | lost_k) / p(y | received_k)`` of the
+        local evidence (zero where unobservable).
+    applied : ndarray
+        The expected applied input ``u + E[e]``.
+    sigma2 : float
+        Noise variance re-estimated with the posterior (variational M-step).
+    """
+
+    q: np.ndarray
+    delta: np.ndarray
+    log_lr: np.ndarray
+    applied: np.ndarray
+    sigma2: float
+
+    @property
+    def observable(self) -> np.ndarray:
+        return self.delta != 0.0
+
+
+def _loss_sweep(u, g, d, r, m, q, prior_logit, sigma2) -> tuple[np.ndarray, np.ndarray]:
+    """One forward coordinate-ascent sweep of the mean-field posterior, in place.
+
+    The output error of the losses is ``sum_k e_k g(. - k - d)`` with
+    ``e_k = u_applied(k) - u(k) = L_k (e_{k-1} - du_k)`` (``L_k`` the loss
+    flag). ``r`` holds the residual with the expected contributions
+    ``m_k = E[e_k]`` removed; for each command the own contribution is put
+    back, the local log likelihood ratio of a loss (pulse ``delta g`` in
+    white noise) is ``(2 delta r.g - delta^2 g.g) / (2 sigma^2)``, and
+    ``q_k`` is its posterior. Sweeping forward lets ``delta_k`` see the
+    updated ``m_{k-1}``, so a run of losses holds the value received before
+    it.
+    """
+    n = u.size
+    L = g.size
+    du = np.diff(u, prepend=u[0])
+    delta = np.zeros(n)
+    log_lr = np.zeros(n)
+    prior = 1.0 / (1.0 + np.exp(-prior_logit))
+    for k in range(n):
+        a = k + d
+        rk = r[a: a + L]
+        gk = g[: rk.size]
+        if m[k] != 0.0:
+            rk += m[k] * gk
+        dk = (m[k - 1] if k else 0.0) - du[k]
+        if dk != 0.0:
+            lam = (2.0 * dk * (rk @ gk) - dk * dk * (gk @ gk)) / (2.0 * sigma2)
+            log_lr[k] = lam
+            q[k] = 1.0 / (1.0 + np.exp(-np.clip(prior_logit + lam, -60.0, 60.0)))
+        else:
+            q[k] = prior
+        delta[k] = dk
+        m[k] = q[k] * dk
+        if m[k] != 0.0:
+            rk -= m[k] * gk
+    return delta, log_lr
+
+
+#: Noise-variance multipliers of the sweeps (deterministic annealing): at high signal-to-noise the first
+#: sweeps would otherwise commit to a loss one command early (the shifted pulse of a slow plant matches
+#: almost as well) and coordinate ascent would stay in that local optimum.
+_ANNEAL = (16.0, 8.0, 4.0, 2.0, 1.0, 1.0)
+
+
+def loss_posteriors(seg: Segment, p: float, sigma2: float, sweeps: int = 6) -> LossPosterior:
+    """Mean-field posterior of which commands were lost, at loss rate ``p``.
+
+    Why mean-field: the exact posterior over ``2^n`` loss patterns is out of
+    reach (a loss shifts the output for the whole pulse response), but each
+    loss leaves a known pulse ``delta_k g``, so coordinate ascent on
+    independent per-command posteriors (a sparse binary deconvolution) is
+    cheap and, unlike a hard greedy decision, keeps the weak evidence of
+    losses below the noise, which the rate estimate needs.
+
+    Parameters
+    ----------
+    seg : Segment
+    p : float
+        Prior loss probability.
+    sigma2 : float
+        White measurement-noise variance.
+    sweeps : int
+        Forward sweeps from ``q = 0``, the first at ``16 sigma^2`` then
+        halving to ``sigma^2`` (:data:`_ANNEAL`).
+    """
+    g, d = _pulse_response(seg, min(seg.n, 4000))
+    n, L = seg.n, g.size
+    r = np.concatenate([seg.y - predict(seg), np.zeros(L + d + 2)])
+    m = np.zeros(n)
+    q = np.zeros(n)
+    prior_logit = float(np.log(p / (1.0 - p)))
+    delta = log_lr = np.zeros(n)
+    for temperature in _ANNEAL[-sweeps:] if sweeps <= len(_ANNEAL) else (1.0,) * (sweeps - len(_ANNEAL)) + _ANNEAL:
+        delta, log_lr = _loss_sweep(seg.u, g, d, r, m, q, prior_logit, temperature * sigma2)
+    # variational M-step for the noise: E||y - yhat||^2 = ||r||^2 + sum Var(e_k) ||g||^2
+    s2 = float((r[:n] @ r[:n] + np.sum(q * (1.0 - q) * delta * delta) * (g @ g)) / n)
+    return LossPosterior(q, delta, log_lr, seg.u + m, max(s2, 1e-12 * float(np.var(seg.y)) + 1e-300))
+
+
+def loss_rate_ml(log_lr, observable, lo: float = 1e-4, hi: float = 0.9) -> float:
+    """The loss rate maximising ``sum_k ln(1 - p + p exp(log_lr_k))`` over observable commands.
+
+    Why: with the local evidence of each command summarised by its likelihood
+    ratio, this is the marginal likelihood of ``p`` (each command lost with
+    probability ``p``). A command whose loss would change nothing carries no
+    information and is left out, and a loss hidden in the noise is counted
+    with the probability the noise lets it have, so neither the undetectable
+    losses nor the detection probability bias the rate (the greedy count of
+    clear detections did both). The function is concave in ``p``: bounded
+    Brent finds its maximum.
+    """
+    lam = np.clip(np.asarray(log_lr, float)[np.asarray(observable, bool)], -60.0, 60.0)
+    if lam.size == 0:
+        return lo
+    ratio = np.exp(lam) - 1.0
+    res = minimize_scalar(lambda p: -float(np.sum(np.log1p(p * ratio))), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-7})
+    return float(res.x)
+
+
+def decode_losses(seg: Segment, p: float, sigma2: float) -> np.ndarray:
+    """Maximum-posterior loss flags (``q > 1/2``) of :func:`loss_posteriors`."""
+    return loss_posteriors(seg, p, sigma2).q > 0.5
+
+
+def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2_0: float | None = None) -> Fitted:
+    """Loss rate by EM: posteriors at the current ``(p, sigma^2)``, then their maximum likelihood.
+
+    ``sigma^2`` starts from ``sigma2_0``, by default from the first
+    differences of the nominal residual (insensitive to the slow part of any
+    mismatch), ``p`` from ``p0`` (5 %; :func:`refit_loss_rate` starts from the
+    estimation-half fit).
+    """
+    if sigma2_0 is None:
+        r0 = seg.y - predict(seg)
+        sigma2 = float(np.var(np.diff(r0)) / 2.0) or 1e-12
+    else:
+        sigma2 = float(sigma2_0)
+    p = float(p0)
+    post = None
+    for _ in range(iterations):
+        post = loss_posteriors(seg, p, sigma2)
+        p_new = loss_rate_ml(post.log_lr, post.observable)
+        sigma2 = post.sigma2
+        converged = abs(p_new - p) <= 1e-4 * max(p, 1e-3)
+        p = p_new
+        if converged:
+            break
+    lost = post.q > 0.5
+    return Fitted("packet_loss", {"loss_rate": p}, (PacketLoss(p),), 1,
+                  {"sigma2": sigma2, "lost": int(lost.sum())})
+
+
+def refit_loss_rate(fitted: Fitted, seg: Segment) -> Fitted:
+    """The packet-loss candidate re-estimated by the same EM on ``seg`` (the whole record).
+
+    Why: selection needs data the fit did not see, so the candidate is
+    fitted on the estimation half and judged on the other; but once it is
+    chosen, the rate is a parameter like any other and is best estimated
+    from all the data. The estimation half of an open-loop record has only
+    110-180 commands whose loss would change the applied input, and the rate
+    scatters with their few losses; the whole record doubles them. EM starts
+    from the estimation-half ``(p, sigma^2)``.
+    """
+    return _fit_packet_loss(seg, p0=min(max(fitted.parameters["loss_rate"], 1e-3), 0.5),
+                            sigma2_0=fitted.extra.get("sigma2"))
+
+
+class PacketLossHooks(DiagnosisEffect):
+    """Lost actuation messages (the actuator holds its last value)."""
+
+    name = "packet_loss"
+    what = "lost actuation messages (the actuator holds its last value)"
+
+    def fit(self, seg):
+        return _fit_packet_loss(seg)
+
+    def predict(self, fitted, seg):
+        post = loss_posteriors(seg, fitted.parameters["loss_rate"], fitted.extra["sigma2"])
+        # the posterior-mean applied input is the minimum mean-square prediction given the data; the
+        # maximum-posterior mask would drop every loss below even odds, i.e. most small closed-loop ones
+        soft = Segment(seg.plant, seg.h, post.applied, seg.y, seg.input_delay, seg.t0)
+        return predict(soft), {"lost": int(np.sum(post.q > 0.5))}
+
+    def complexity(self, fitted, facts):
+        return fitted.n_params + 0.5 * facts.get("lost", 0)
+
+    def refit(self, fitted, seg):
+        return refit_loss_rate(fitted, seg)
+
+    def size(self, p, h):
+        return f"about {100 * p['loss_rate']:.1f} % of commands lost"
+
+    def remark(self, params, evidence):
+        return (" The rate is re-estimated on the whole record after selection; the fit after is the held-out "
+                "fit of the estimation-half model.")
+
+    def case_parameters(self, m, h, su, sy, sign):
+        return {"loss_rate": 0.04 + 0.3 * m}
+
+
+register(PacketLossHooks())
