@@ -4,25 +4,43 @@
 #
 #   docker build -t jitterloop .
 #   docker run --rm jitterloop --help
+#
+# Two install layers, so that a change to the source alone reuses the
+# dependencies: the first installs what pyproject.toml names (the build
+# system's requirements and the project's dependencies) and depends on
+# pyproject.toml only; the second copies the source and installs the package
+# with --no-deps. The services run as the unprivileged user `jitterloop`
+# (uid 10001), which owns /recordings (a named volume mounted there starts out
+# owned by it) and /work.
 FROM python:3.11-slim
 
 # CI=1 keeps Rerun's analytics off; unbuffered output reaches `docker compose logs` at once.
 ENV CI=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PIP_ROOT_USER_ACTION=ignore
 
-# Only what the package is built from (no recordings, no .git in the image).
-# README.m[d] is a pattern so that the build does not fail while the README is missing.
-COPY pyproject.toml README.m[d] __init__.py __main__.py /src/
-COPY protocol/ /src/protocol/
-COPY plant/ /src/plant/
-COPY services/ /src/services/
-COPY analysis/ /src/analysis/
-RUN pip install /src && rm -rf /src
+COPY pyproject.toml /src/pyproject.toml
+RUN python -c "import tomllib; p = tomllib.load(open('/src/pyproject.toml', 'rb')); \
+print('\n'.join(p['build-system']['requires'] + p['project']['dependencies']))" > /tmp/requirements.txt \
+ && pip install -r /tmp/requirements.txt \
+ && rm -rf /src /tmp/requirements.txt \
+ && useradd --uid 10001 --user-group --home-dir /work --no-create-home --shell /usr/sbin/nologin jitterloop \
+ && mkdir -p /recordings /work \
+ && chown jitterloop:jitterloop /recordings /work
+
+# Only what the package is built from: .dockerignore lets pyproject.toml,
+# README.md, __init__.py, __main__.py and the four package folders (without
+# byte code) into the build context, nothing else (no recordings, no .git).
+# One COPY: every layer is a full copy of the file system under the vfs
+# storage driver.
+COPY . /src/
+RUN pip install --no-deps --no-build-isolation /src && rm -rf /src
 
 # Services write nothing here; recordings go to the recorder's `out`
 # (/recordings in compose/jitterloop.toml, a named volume in compose.yaml).
+USER jitterloop:jitterloop
 WORKDIR /work
 ENTRYPOINT ["jitterloop"]
 CMD ["--help"]
