@@ -16,7 +16,7 @@ def _cmd_service(args) -> int:
     from jitterloop.services.deploy.service import run_service
     from jitterloop.services.deploy.service_config import load_service_config
 
-    config = load_service_config(args.config)
+    config = load_service_config(args.config, service=args.name)
     return run_service(args.name, config)
 
 

@@ -17,7 +17,9 @@ subscribers never see it.
 Each service logs in under its own name. With one credentials file shared by
 every container, a compromised service could read another's password: give
 each container only its own line (``JITTERLOOP_CREDENTIALS``) and the router
-the whole file for per-service secrets.
+the whole file for per-service secrets (compose.yaml does: ``jitterloop keygen``
+writes ``login-SERVICE.txt`` beside ``users.txt``). Likewise only the
+:data:`SECOC_HOLDERS` need the SecOC key.
 
 **SecOC**: :func:`secoc_from_config` reads the key file the configuration
 names (:func:`jitterloop.protocol.secoc.load_key`).
@@ -38,7 +40,7 @@ import hashlib
 import json
 import os
 import secrets
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from jitterloop.protocol.keys import LoopKeys
@@ -49,10 +51,13 @@ from jitterloop.services.loop.scenario import LINKS
 from jitterloop.services.runtime.checkpoint import NodeCheckpoint
 from jitterloop.services.runtime.distributed import NODE_NAMES, make_factory, node_kinds
 
-__all__ = ["SecurityConfig", "acl_config", "key_table", "COORDINATOR", "RECORDER", "router_cfg", "client_cfg",
-           "read_credentials", "write_credentials", "write_key_file", "secoc_from_config", "node_options",
-           "configured_factory", "configured_checkpoint", "PROTECTED_KEYS", "demo_secrets", "demo_warning",
-           "DEMO_LOGIN_DIGESTS", "DEMO_KEY_DIGEST"]
+__all__ = ["SECOC_HOLDERS", "SecurityConfig", "acl_config", "key_table", "COORDINATOR", "RECORDER", "router_cfg",
+           "client_cfg", "read_credentials", "write_credentials", "write_login", "write_key_file", "secoc_from_config",
+           "node_options", "configured_factory", "configured_checkpoint", "PROTECTED_KEYS", "demo_secrets",
+           "demo_warning", "DEMO_LOGIN_DIGESTS", "DEMO_KEY_DIGEST"]
+
+#: The services that hold the SecOC key (sign or check M1/M2); no other needs it.
+SECOC_HOLDERS = ("sensor", "controller", "actuator")
 
 #: ``(node, port)`` of the two frame keys toward the bus and the only user that may put on each (every
 #: other key has its one publisher too: :func:`key_table`).
@@ -284,6 +289,19 @@ def write_credentials(path, users) -> Path:
     return path
 
 
+def write_login(path, user: str, password: str) -> Path:
+    """One service's own ``user:password`` line (mode 0600); refuses to overwrite.
+
+    A client given only this file (``JITTERLOOP_CREDENTIALS``) logs in as
+    ``user`` and cannot read any other service's password.
+    """
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"{user}:{password}\n")
+    return path
+
+
 def write_key_file(path) -> Path:
     """A fresh random 128-bit SecOC key (hex, mode 0600); refuses to overwrite."""
     path = Path(path)
@@ -331,7 +349,10 @@ def node_options(security: SecurityConfig, secoc: SecOC | None = None) -> NodeOp
 
 
 def configured_factory(name: str, security: SecurityConfig):
-    """``factory(setup) -> node`` for node ``name``, built with ``security``'s protections."""
+    """``factory(setup) -> node`` for node ``name``, built with ``security``'s protections
+    (the SecOC layer only for the :data:`SECOC_HOLDERS`: no other node reads the key)."""
+    if name not in SECOC_HOLDERS:
+        security = replace(security, secoc=False)
     return make_factory(name, node_options(security))
 
 

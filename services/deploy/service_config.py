@@ -32,6 +32,11 @@ Every error names the field and the file, before any service starts::
     [controller]                     # optional
     checkpoint_dir = "runs/ckpt"     # the controller's and the plant host's checkpoints (restored after a restart)
 
+Only the sensor, the controller and the actuator hold the SecOC key
+(:data:`jitterloop.services.deploy.access_control.SECOC_HOLDERS`): loaded for
+another service (``service=``), the key file is neither needed nor read, so
+a container of the bus, say, need not mount it.
+
 Environment variables override the file where a container needs it:
 ``JITTERLOOP_PREFIX``, ``JITTERLOOP_CONNECT`` (comma-separated),
 ``JITTERLOOP_LISTEN``, ``JITTERLOOP_MODE``, ``JITTERLOOP_OUT``, ``JITTERLOOP_KEY_FILE``,
@@ -53,7 +58,7 @@ from jitterloop.protocol.codec import LOOPS
 from jitterloop.protocol.keys import validate_prefix
 from jitterloop.protocol.secoc import load_key
 
-from jitterloop.services.deploy.access_control import SecurityConfig, client_cfg, read_credentials
+from jitterloop.services.deploy.access_control import SECOC_HOLDERS, SecurityConfig, client_cfg, read_credentials
 from jitterloop.services.loop.checks import check_scenario
 from jitterloop.services.loop.scenario import Scenario
 from jitterloop.services.runtime.zenoh_config import SessionOptions
@@ -173,8 +178,8 @@ def _file_field(path: Path, field_name: str, value) -> str:
     return str(f)
 
 
-def _security(path: Path, raw: dict, env) -> SecurityConfig:
-    """The optional [security], [actuator] and [controller] sections."""
+def _security(path: Path, raw: dict, env, service: str | None = None) -> SecurityConfig:
+    """The optional [security], [actuator] and [controller] sections (the key only for a SecOC holder)."""
     sec, act, ctl = (raw.get(k, {}) for k in ("security", "actuator", "controller"))
     for name, section, valid in (("security", sec, ("secoc", "key_file", "credentials")),
                                  ("actuator", act, ("watchdog", "fail_safe")),
@@ -188,7 +193,9 @@ def _security(path: Path, raw: dict, env) -> SecurityConfig:
     secoc = sec.get("secoc", key_file is not None)
     if not isinstance(secoc, bool):
         raise _err(path, "security.secoc", f"expected true or false, got {secoc!r}")
-    if secoc:
+    if service is not None and service not in SECOC_HOLDERS:
+        key_file = None  # this service never uses the key: it need not have it
+    elif secoc:
         if key_file is None:
             raise _err(path, "security.key_file", "missing: secoc = true needs a key file")
         key_file = _file_field(path, "security.key_file", key_file)
@@ -223,7 +230,7 @@ def _security(path: Path, raw: dict, env) -> SecurityConfig:
                           fail_safe if fail_safe == "hold" else float(fail_safe), ckpt)
 
 
-def load_service_config(path, env=None) -> ServiceConfig:
+def load_service_config(path, env=None, service: str | None = None) -> ServiceConfig:
     """Read and validate a service configuration file.
 
     Parameters
@@ -231,6 +238,12 @@ def load_service_config(path, env=None) -> ServiceConfig:
     path : str or Path
     env : mapping, optional
         Environment (default ``os.environ``) for the ``JITTERLOOP_*`` overrides.
+    service : str, optional
+        The service that will run with it. A service that does not hold the
+        SecOC key (not in
+        :data:`jitterloop.services.deploy.access_control.SECOC_HOLDERS`) gets
+        ``security.key_file = None``: its key file is not required. Default:
+        every service's view (the key file is checked).
     """
     env = os.environ if env is None else env
     path = Path(path)
@@ -287,7 +300,9 @@ def load_service_config(path, env=None) -> ServiceConfig:
         raise _err(path, "run.speed", f"expected a finite number > 0, got {speed!r}")
     scenarios = tuple(_scenario(path, i, d) for i, d in enumerate(run.get("scenarios", ())))
     out = env.get("JITTERLOOP_OUT", raw.get("recorder", {}).get("out", "runs/service"))
-    security = _security(path, raw, env)
+    if service is not None and service not in SERVICES:
+        raise ConfigError(f"unknown service {service!r}; valid: {', '.join(SERVICES)}")
+    security = _security(path, raw, env, service)
     can_mirror = raw.get("recorder", {}).get("can_mirror")
     if can_mirror is not None:
         head = str(can_mirror).split(",", 1)[0]

@@ -84,3 +84,41 @@ def test_recorder_can_mirror_is_read_and_checked(tmp_path):
     path.write_text(path.read_text().replace('"socketcan:vcan0"', '"vcan0"'))
     with pytest.raises(ConfigError, match="recorder.can_mirror"):
         load_service_config(path)
+
+
+def test_only_the_secoc_holders_need_the_key(tmp_path):
+    """A container that never signs or checks M1/M2 need not mount the key (compose.yaml)."""
+    f = _cfg(tmp_path, '[security]\nsecoc = true\nkey_file = "absent.key"\n')
+    for service in ("router", "bus", "plant", "recorder", "coordinator"):
+        sec = load_service_config(f, env={}, service=service).security
+        assert sec.secoc and sec.key_file is None
+    for service in ("sensor", "controller", "actuator", None):
+        with pytest.raises(ConfigError, match="security.key_file"):
+            load_service_config(f, env={}, service=service)
+    with pytest.raises(ConfigError, match="unknown service"):
+        load_service_config(f, env={}, service="nobody")
+
+
+def test_keygen_writes_each_client_its_own_login(tmp_path):
+    import subprocess
+    import sys
+
+    from jitterloop.services.deploy.access_control import read_credentials
+    from jitterloop.services.deploy.service_config import SERVICES
+
+    out = tmp_path / "secrets"
+    res = subprocess.run([sys.executable, "-m", "jitterloop", "keygen", str(out)], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stderr
+    users = read_credentials(out / "users.txt")
+    assert set(users) == set(SERVICES)
+    for s in SERVICES:
+        login = out / f"login-{s}.txt"
+        if s == "router":
+            assert not login.exists()
+            continue
+        assert read_credentials(login) == {s: users[s]}
+        assert login.stat().st_mode & 0o777 == 0o600
+    again = subprocess.run([sys.executable, "-m", "jitterloop", "keygen", str(out)], capture_output=True, text=True,
+                           timeout=60)
+    assert again.returncode == 2 and "nothing was overwritten" in again.stderr
