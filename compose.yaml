@@ -1,7 +1,16 @@
 # jitterloop on Docker Compose: a Zenoh router and one container per service,
 # all from the image of ./Dockerfile, all configured by one file,
-# compose/jitterloop.toml (the compose/ folder, with its secrets/, is mounted read-only at /config; the
+# compose/jitterloop.toml (mounted read-only at /config/jitterloop.toml; the
 # JITTERLOOP_* environment variables override it, see services/deploy/service_config.py).
+#
+# Secrets: each container gets only the files it needs, under /run/secrets
+# (compose's `secrets`, from compose/secrets/): the SecOC key only the sensor,
+# the controller and the actuator (JITTERLOOP_KEY_FILE); each client only its
+# own Zenoh login (JITTERLOOP_CREDENTIALS, one user:password line); the router
+# the list of every user, to authenticate them. The services run as the
+# image's unprivileged user `jitterloop` (uid 10001): the secret files must be
+# readable by it (`jitterloop keygen` writes them mode 0600 for you: make them
+# readable to uid 10001, e.g. `chmod 0644`, or `chgrp 10001` and `chmod 0640`).
 #
 # Run the reference experiment (first-order plant, reference delay, models 1
 # and 2, seed 0, virtual clock) and exit with the coordinator's status:
@@ -20,14 +29,24 @@
 # (the volume's name is prefixed with the compose project, the folder name by
 # default). Nothing restarts: a service that ends stays ended (restart: "no").
 #
-# Every service is a Zenoh client of `router` (tcp/router:7447); clients also
-# retry their connection for up to 60 s (compose/jitterloop.toml), so the
-# start order is not critical; depends_on waits for the router's health check.
+# Every service is a Zenoh client of `router` (tcp/router:7447) on compose's
+# default bridge network; clients also retry their connection for up to 60 s
+# (compose/jitterloop.toml), so the start order is not critical; depends_on
+# waits for the router's health check. Where containers may use loopback only
+# (no bridge), add the override compose/host-network.yaml (every service on
+# the host's network, the router on 127.0.0.1):
 #
-# No Docker engine is needed to test this file: tests/services/deploy/test_compose.py
-# checks it statically (and with `docker-compose config` where installed) and
-# runs every service's own command as a local process, each in its own Linux
-# network namespace where the machine allows it.
+#   docker compose -f compose.yaml -f compose/host-network.yaml up --build \
+#       --abort-on-container-exit --exit-code-from coordinator
+#
+# compose/docker_e2e.py does all of it on a machine with no registry (a local
+# python:3.11-slim, its own dockerd) and checks the recordings.
+#
+# tests/services/deploy/test_compose.py checks this file statically (and with
+# `docker-compose config` where installed) and runs every service's own
+# command as a local process, each in its own Linux network namespace where
+# the machine allows it; tests/services/deploy/test_compose_docker.py runs it on a
+# Docker engine (compose/docker_e2e.py).
 
 services:
   # The Zenoh router (services/deploy/router.py), in the project's own image: no zenohd needed.
@@ -35,11 +54,15 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "router", "--config", "/config/jitterloop.toml"]
+    secrets:
+      - zenoh_users
     environment:
       # where the router listens: the port every client's connect names
       JITTERLOOP_LISTEN: "tcp/0.0.0.0:7447"
+      # every user:password line: the router authenticates them all
+      JITTERLOOP_CREDENTIALS: /run/secrets/zenoh_users
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     healthcheck:
       # healthy once the router accepts TCP connections on its port
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 7447), 2).close()"]
@@ -55,8 +78,14 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "sensor", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_sensor
+      JITTERLOOP_KEY_FILE: /run/secrets/secoc_key
+    secrets:
+      - secoc_key
+      - login_sensor
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     depends_on:
       router:
         condition: service_healthy
@@ -68,8 +97,12 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "bus", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_bus
+    secrets:
+      - login_bus
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     depends_on:
       router:
         condition: service_healthy
@@ -81,8 +114,14 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "controller", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_controller
+      JITTERLOOP_KEY_FILE: /run/secrets/secoc_key
+    secrets:
+      - secoc_key
+      - login_controller
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     depends_on:
       router:
         condition: service_healthy
@@ -94,8 +133,14 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "actuator", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_actuator
+      JITTERLOOP_KEY_FILE: /run/secrets/secoc_key
+    secrets:
+      - secoc_key
+      - login_actuator
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     depends_on:
       router:
         condition: service_healthy
@@ -107,8 +152,12 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "plant", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_plant
+    secrets:
+      - login_plant
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     depends_on:
       router:
         condition: service_healthy
@@ -120,8 +169,12 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "recorder", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_recorder
+    secrets:
+      - login_recorder
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
       - recordings:/recordings
     depends_on:
       router:
@@ -139,8 +192,12 @@ services:
     build: .
     image: jitterloop:local
     command: ["service", "coordinator", "--config", "/config/jitterloop.toml"]
+    environment:
+      JITTERLOOP_CREDENTIALS: /run/secrets/login_coordinator
+    secrets:
+      - login_coordinator
     volumes:
-      - ./compose:/config:ro
+      - ./compose/jitterloop.toml:/config/jitterloop.toml:ro
     depends_on:
       router:
         condition: service_healthy
@@ -157,3 +214,26 @@ services:
 volumes:
   # every run's MCAP and .rrd
   recordings: {}
+
+secrets:
+  # the SecOC MAC key (M1 and M2): sensor, controller, actuator
+  secoc_key:
+    file: ./compose/secrets/jitterloop.key
+  # every service's Zenoh login: the router only
+  zenoh_users:
+    file: ./compose/secrets/users.txt
+  # one Zenoh login each (its line of users.txt)
+  login_sensor:
+    file: ./compose/secrets/login-sensor.txt
+  login_bus:
+    file: ./compose/secrets/login-bus.txt
+  login_controller:
+    file: ./compose/secrets/login-controller.txt
+  login_actuator:
+    file: ./compose/secrets/login-actuator.txt
+  login_plant:
+    file: ./compose/secrets/login-plant.txt
+  login_recorder:
+    file: ./compose/secrets/login-recorder.txt
+  login_coordinator:
+    file: ./compose/secrets/login-coordinator.txt

@@ -4,9 +4,14 @@
   subset reader below, checked against PyYAML where both exist); every
   service has an image or a build, runs ``service NAME --config FILE`` for a
   valid NAME, mounts that file read-only from the repository and the file
-  loads with the environment compose gives the service; the recordings
+  loads with the environment compose gives the service (each
+  ``/run/secrets/NAME`` it names mapped to that secret's file); each service
+  mounts only the secrets it needs (the SecOC key: sensor, controller,
+  actuator; each client its own Zenoh login, the router every user's); the recordings
   volume is declared and is where the recorder writes; the Dockerfile's
-  ENTRYPOINT runs ``jitterloop``; ``docker-compose config`` accepts the file
+  ENTRYPOINT runs ``jitterloop``, its dependencies install before the source
+  is copied, it runs as a non-root user and its build context is an
+  allow-list; ``docker-compose config`` accepts the file
   (skipped where Debian's docker-compose is not installed).
 * **Launch**: every compose service's own command runs as a local process
   (``python -m jitterloop.services.cli service NAME --config compose/jitterloop.toml``),
@@ -50,11 +55,26 @@ from jitterloop.analysis.metrics import run_metrics
 from jitterloop.analysis.recording import read_recording, runlogs
 from jitterloop.services.loop.scenario import N_SAMPLES, Scenario
 from jitterloop.services.studies.experiment import run_inproc
+from jitterloop.services.deploy.access_control import SECOC_HOLDERS, read_credentials
 from jitterloop.services.deploy.service_config import SERVICES, load_service_config
 
 REPO = Path(__file__).resolve().parents[3]
 COMPOSE = REPO / "compose.yaml"
 DOCKERFILE = REPO / "Dockerfile"
+OVERRIDE = REPO / "compose" / "host-network.yaml"
+SECRETS_DIR = "/run/secrets/"
+#: The secrets each service mounts: the SecOC key only where M1/M2 are signed or
+#: checked, each client its own Zenoh login, the router every user's.
+EXPECTED_SECRETS = {
+    "router": {"zenoh_users"},
+    "sensor": {"secoc_key", "login_sensor"},
+    "controller": {"secoc_key", "login_controller"},
+    "actuator": {"secoc_key", "login_actuator"},
+    "bus": {"login_bus"},
+    "plant": {"login_plant"},
+    "recorder": {"login_recorder"},
+    "coordinator": {"login_coordinator"},
+}
 EXPECTED_SERVICES = set(SERVICES) | {"router"}
 VALID_NAMES = EXPECTED_SERVICES
 #: The reference experiment compose runs.
@@ -257,11 +277,30 @@ def compose() -> dict:
     return doc
 
 
+def secret_files() -> dict[str, Path]:
+    """compose.yaml's top-level ``secrets``: name -> the repository file."""
+    out = {}
+    for name, spec in (load_yaml(COMPOSE.read_text()).get("secrets") or {}).items():
+        assert isinstance(spec, dict) and str(spec.get("file", "")).startswith("./"), f"secret {name}: {spec!r}"
+        out[name] = REPO / spec["file"][2:]
+    return out
+
+
 def service_env(svc: dict) -> dict[str, str]:
+    """The environment compose gives the service, with each ``/run/secrets/NAME``
+    it names replaced by that secret's file in the repository (the secret must
+    be one the service mounts)."""
     env = svc.get("environment") or {}
     if isinstance(env, list):  # ["KEY=VALUE", ...]
         env = dict(item.split("=", 1) for item in env)
-    return {str(k): str(v) for k, v in env.items()}
+    env = {str(k): str(v) for k, v in env.items()}
+    files = secret_files()
+    for k, v in env.items():
+        if v.startswith(SECRETS_DIR):
+            name = v[len(SECRETS_DIR):]
+            assert name in (svc.get("secrets") or ()), f"{k}={v}: the service does not mount secret {name!r}"
+            env[k] = str(files[name])
+    return env
 
 
 def mounts(svc: dict) -> list[tuple[str, str, str]]:
@@ -335,7 +374,7 @@ def test_compose_config_files_load(compose):
     for name, svc in services.items():
         path, _ = config_file(svc)
         assert path.is_file(), f"{name}: config {path} is not in the repository"
-        config = load_service_config(path, env=service_env(svc))
+        config = load_service_config(path, env=service_env(svc), service=name)
         if name == "router":
             from jitterloop.services.deploy.router import router_options
 
@@ -344,36 +383,85 @@ def test_compose_config_files_load(compose):
         else:
             assert config.zenoh.mode == "client", f"{name}: expected a client of the router"
     # every client connects to the router's listen port by the router's service name
-    router = load_service_config(config_file(services["router"])[0], env=service_env(services["router"]))
+    router = load_service_config(config_file(services["router"])[0], env=service_env(services["router"]), service="router")
     listen_port = router.zenoh.listen[0].rsplit(":", 1)[1]
     health = " ".join(services["router"]["healthcheck"]["test"])
     assert listen_port in health, "the router's health check probes another port"
     for name, svc in services.items():
         if name == "router":
             continue
-        config = load_service_config(config_file(svc)[0], env=service_env(svc))
+        config = load_service_config(config_file(svc)[0], env=service_env(svc), service=name)
         assert config.zenoh.connect == (f"tcp/router:{listen_port}",), f"{name}: {config.zenoh.connect}"
-    coordinator = load_service_config(config_file(services["coordinator"])[0], env=service_env(services["coordinator"]))
+    coordinator = load_service_config(config_file(services["coordinator"])[0], env=service_env(services["coordinator"]),
+                                      service="coordinator")
     assert coordinator.scenarios == REFERENCE
     assert coordinator.clock == "virtual"
     recorder_svc = services["recorder"]
-    recorder = load_service_config(config_file(recorder_svc)[0], env=service_env(recorder_svc))
+    recorder = load_service_config(config_file(recorder_svc)[0], env=service_env(recorder_svc), service="recorder")
     assert any(source == "recordings" and target == recorder.out for source, target, _ in mounts(recorder_svc)), \
         f"the recorder writes to {recorder.out}, which is not the recordings volume"
 
 
+def test_compose_secrets_only_where_needed(compose):
+    services = compose["services"]
+    files = secret_files()
+    users = read_credentials(files["zenoh_users"])
+    for name, svc in services.items():
+        mounted = set(svc.get("secrets") or ())
+        assert mounted == EXPECTED_SECRETS[name], f"{name}: secrets {sorted(mounted)}"
+        # nothing from compose/secrets/ reaches a container but through its own secrets
+        for source, target, _ in mounts(svc):
+            assert "secrets" not in source and not target.startswith(SECRETS_DIR.rstrip("/")), f"{name}: {source}:{target}"
+        config = load_service_config(config_file(svc)[0], env=service_env(svc), service=name)
+        sec = config.security
+        if name in SECOC_HOLDERS:
+            assert sec.secoc and Path(sec.key_file) == files["secoc_key"], f"{name}: {sec}"
+        else:
+            assert sec.key_file is None, f"{name} would read the SecOC key: {sec}"
+        if name == "router":
+            assert Path(sec.credentials) == files["zenoh_users"]
+            assert set(EXPECTED_SECRETS) - {"router"} <= set(users)
+        else:  # its own login, which is its line of the router's list, and nobody else's
+            own = read_credentials(sec.credentials)
+            assert own == {name: users[name]}, f"{name}: {sec.credentials} holds {sorted(own)}"
+            assert ("transport/auth/usrpwd/user:" + json.dumps(name)) in config.session_options(name).cfg
+    assert set(files) == set().union(*EXPECTED_SECRETS.values()), sorted(files)
+    for name, f in files.items():
+        assert f.is_file(), f"secret {name}: no file {f}"
+
+
 def test_dockerfile():
     lines = [ln.strip() for ln in DOCKERFILE.read_text().splitlines() if ln.strip() and not ln.strip().startswith("#")]
-    assert lines[0] == "FROM python:3.11-slim"
+    froms = [ln.split() for ln in lines if ln.startswith("FROM")]
+    assert all(f[1] == "python:3.11-slim" for f in froms), froms
+    assert lines[0].split()[:2] == ["FROM", "python:3.11-slim"]
     entry = [ln for ln in lines if ln.startswith("ENTRYPOINT")]
     assert len(entry) == 1 and json.loads(entry[0][len("ENTRYPOINT"):]) == ["jitterloop"]
     assert re.search(r"\bCI=1\b", DOCKERFILE.read_text()), "CI=1 is not set in the image"
-    assert any(ln.startswith("RUN pip install") for ln in lines)
-    for ln in lines:
-        if ln.startswith("COPY"):
-            for src in ln.split()[1:-1]:
-                if not any(c in src for c in "*?["):
-                    assert (REPO / src).exists(), f"Dockerfile copies {src}, not in the repository"
+    runs = [ln for ln in lines if ln.startswith("RUN pip install")]
+    # the dependencies from the requirements list alone, then the source with --no-deps
+    assert len(runs) == 2 and "-r /requirements.txt" in runs[0] and "--no-deps" in runs[1], runs
+    copies = [ln for ln in lines if ln.startswith("COPY")]
+    last_from = max(i for i, ln in enumerate(lines) if ln.startswith("FROM"))
+    final = lines[last_from:]
+    assert final.index(runs[0]) < final.index("COPY . /src/") < final.index(runs[1]), \
+        "the source must be copied after the dependency layer"
+    for ln in copies:
+        if ln.startswith("COPY --from="):
+            continue
+        for src in ln.split()[1:-1]:
+            if not any(c in src for c in "*?["):
+                assert (REPO / src).exists(), f"Dockerfile copies {src}, not in the repository"
+    # the services run as an unprivileged user (the last USER of the final stage)
+    users = [ln.split()[1] for ln in final if ln.startswith("USER")]
+    assert users and users[-1].split(":")[0] not in ("root", "0"), users
+    # the build context is an allow-list: what the package is built from, no byte code
+    ignore = [ln.strip() for ln in (REPO / ".dockerignore").read_text().splitlines()
+              if ln.strip() and not ln.startswith("#")]
+    assert ignore[0] == "*" and "**/__pycache__" in ignore
+    allowed = {ln[1:] for ln in ignore if ln.startswith("!")}
+    assert allowed == {"pyproject.toml", "README.md", "__init__.py", "__main__.py", "protocol", "plant", "services",
+                       "analysis"}, allowed
     scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
     assert scripts["jitterloop"] == "jitterloop.services.cli:main"
 
@@ -390,6 +478,38 @@ def test_docker_compose_config(compose, tmp_path):
     for name, svc in resolved["services"].items():
         assert svc["command"] == compose["services"][name]["command"]
     assert "recordings" in resolved["volumes"]
+
+
+def test_host_network_override(compose):
+    """compose/host-network.yaml: every service on the host's network, all on one loopback port."""
+    over = load_yaml(OVERRIDE.read_text())
+    assert set(over["services"]) == set(compose["services"])
+    port = "${JITTERLOOP_PORT:-7447}"
+    for name, svc in over["services"].items():
+        assert svc["network_mode"] == "host", name
+        env = svc["environment"]
+        if name == "router":
+            assert env == {"JITTERLOOP_LISTEN": f"tcp/127.0.0.1:{port}"}
+            assert f"('127.0.0.1', {port})" in " ".join(svc["healthcheck"]["test"])
+        else:
+            assert env == {"JITTERLOOP_CONNECT": f"tcp/127.0.0.1:{port}"}, name
+        assert set(svc) <= {"network_mode", "environment", "healthcheck"}, f"{name}: the override changes {sorted(svc)}"
+    exe = shutil.which("docker-compose")
+    if exe is None:
+        pytest.skip("docker-compose not installed: the merged file is not checked")
+    res = subprocess.run([exe, "-f", str(COMPOSE), "-f", str(OVERRIDE), "config"], capture_output=True, text=True,
+                         timeout=60, cwd=REPO, env=dict(os.environ, DOCKER_HOST="unix:///nonexistent",
+                                                        JITTERLOOP_PORT="17447"))
+    assert res.returncode == 0, res.stderr
+    merged = load_yaml(res.stdout)
+    for name, svc in merged["services"].items():
+        assert svc["network_mode"] == "host"
+        assert svc["command"] == compose["services"][name]["command"]
+        env = svc["environment"]
+        key = "JITTERLOOP_LISTEN" if name == "router" else "JITTERLOOP_CONNECT"
+        assert env[key] == "tcp/127.0.0.1:17447", (name, env)
+        assert env["JITTERLOOP_CREDENTIALS"] == compose["services"][name]["environment"]["JITTERLOOP_CREDENTIALS"]
+    assert "17447" in " ".join(merged["services"]["router"]["healthcheck"]["test"])
 
 
 # -- launching every compose service's command as a local process ------------------
@@ -502,13 +622,13 @@ def test_compose_services_run_as_processes(variant, compose, inproc_ise, tmp_pat
                 cfg_path, in_container = config_file(svc)
                 env = dict(os.environ, CI="1", PYTHONUNBUFFERED="1")
                 env.update(service_env(svc))
-                compose_cfg = load_service_config(cfg_path, env=service_env(svc))
+                compose_cfg = load_service_config(cfg_path, env=service_env(svc), service=name)
                 # only what must differ outside a container: the recordings folder, the router's address
                 env["JITTERLOOP_OUT"] = str(out)
                 env["JITTERLOOP_CONNECT"] = ",".join(_endpoint(e, net.router_host, port) for e in compose_cfg.zenoh.connect)
                 if port is not None:
                     env["JITTERLOOP_LISTEN"] = ",".join(_endpoint(e, net.router_host, port) for e in compose_cfg.zenoh.listen)
-                local_cfg = load_service_config(cfg_path, env=env)
+                local_cfg = load_service_config(cfg_path, env=env, service=name)
                 assert (local_cfg.scenarios, local_cfg.prefix, local_cfg.clock, local_cfg.zenoh.mode, local_cfg.zenoh.cfg) == \
                        (compose_cfg.scenarios, compose_cfg.prefix, compose_cfg.clock, compose_cfg.zenoh.mode, compose_cfg.zenoh.cfg)
                 cmd = [str(cfg_path) if a == in_container else a for a in svc["command"]]
