@@ -104,7 +104,7 @@ EXPECTED_SECRETS = {
 STOPPED_OK = ("router", "sensor", "bus", "controller", "actuator", "plant")
 ISE_TOL = 1e-9
 #: Bounds: a hang fails the run instead of stalling CI.
-COMPOSE_TIMEOUT = 240
+COMPOSE_TIMEOUT = 600
 BUILD_TIMEOUT = 1800
 CONTEXT = ("Dockerfile", ".dockerignore", "pyproject.toml", "README.md", "__init__.py", "__main__.py",
            "protocol", "plant", "services", "analysis")
@@ -295,6 +295,15 @@ def ensure_image(docker: Docker, summary: dict) -> None:
             docker("rmi", old, check=False)
 
 
+#: docker-compose's wait for one engine request (its default, 60 s, is too short here: under vfs
+#: the engine copies the whole image for each of the 8 containers it creates at once).
+COMPOSE_HTTP_TIMEOUT = 600
+
+
+def compose_env(port: int) -> dict[str, str]:
+    return dict(os.environ, JITTERLOOP_PORT=str(port), COMPOSE_HTTP_TIMEOUT=str(COMPOSE_HTTP_TIMEOUT))
+
+
 def compose_cmd(override: Path) -> list[str]:
     exe = shutil.which("docker-compose")
     return [exe, "-p", PROJECT, "-f", str(REPO / "compose.yaml"), "-f", str(override)]
@@ -389,7 +398,7 @@ def disk(docker: Docker, summary: dict) -> None:
 
 
 def cleanup(docker: Docker, override: Path, summary: dict) -> None:
-    env = dict(os.environ, JITTERLOOP_PORT="7447")
+    env = compose_env(7447)
     run([*compose_cmd(override), "down", "--volumes", "--remove-orphans", "--timeout", "10"],
         check=False, cwd=REPO, env=env, timeout=300)
     left = docker("ps", "-aq", "--filter", f"label=com.docker.compose.project={PROJECT}", check=False).stdout.split()
@@ -444,7 +453,7 @@ def e2e(summary: dict, workdir: Path) -> list[str]:
             timed("project_image", ensure_image, docker, summary)
             port = free_port()
             summary["port"] = port
-            env = dict(os.environ, JITTERLOOP_PORT=str(port))
+            env = compose_env(port)
             log(f"docker-compose up (host network, router on 127.0.0.1:{port})")
             t0 = time.monotonic()
             try:
