@@ -510,6 +510,8 @@ def main(argv=None) -> int:
     summary["logs"] = str(workdir)
     with open(lock_path, "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # one run at a time on this machine: one engine, one project name
+        summary["seconds_waiting_for_lock"] = round(time.monotonic() - t0, 1)
+        t0 = time.monotonic()  # the run's own time starts here
         try:
             problems = e2e(summary, workdir)
             summary["problems"] = problems
