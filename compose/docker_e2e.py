@@ -346,10 +346,12 @@ def check_containers(docker: Docker, summary: dict) -> list[str]:
 
 
 def analyze(docker: Docker, volume: str, summary: dict) -> list[str]:
-    """``analyze`` every MCAP on the volume and ``reproduce --transport inproc``, both in the image."""
+    """``analyze`` every MCAP on the volume and ``reproduce --transport inproc``, both in the image
+    (``--path node``: the nodes' own code, as in the containers, not the batch path ``--no-record``
+    takes by default)."""
     script = ("set -e; printf 'UID %s\\n' \"$(id -u)\"; cd /recordings; stat -c '%u %n' *; "
               "for f in *.mcap; do printf 'ANALYZE %s ' \"$f\"; jitterloop analyze --json \"$f\"; done; "
-              "jitterloop reproduce --transport inproc --seeds 1 --no-record --no-report --quiet "
+              "jitterloop reproduce --transport inproc --path node --seeds 1 --no-record --no-report --quiet "
               "--out /tmp/reference > /dev/null; printf 'REFERENCE '; tr -d '\\n' < /tmp/reference/report.json; echo")
     res = docker("run", "--rm", "--network", "none", "-v", f"{volume}:/recordings:ro", "--entrypoint", "sh",
                  IMAGE, "-c", script, timeout=300, check=False)

@@ -112,8 +112,8 @@ def test_recordings_on_the_volume_give_the_inproc_ise(summary, tmp_path):
     rows = summary["ise"]
     assert sorted(tuple(r["scenario"]) for r in rows) == sorted(_reference_scenarios())
     ref = tmp_path / "reference"
-    res = subprocess.run([sys.executable, "-m", "jitterloop", "reproduce", "--transport", "inproc", "--seeds", "1",
-                          "--no-record", "--no-report", "--quiet", "--out", str(ref)],
+    res = subprocess.run([sys.executable, "-m", "jitterloop", "reproduce", "--transport", "inproc", "--path", "node",
+                          "--seeds", "1", "--no-record", "--no-report", "--quiet", "--out", str(ref)],
                          capture_output=True, text=True, timeout=300, env=dict(os.environ, CI="1"))
     assert res.returncode == 0, res.stderr[-3000:]
     here = {(r["plant"], r["delay"], r["model"], r["seed"]): r["ise"]
