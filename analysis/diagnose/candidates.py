@@ -18,14 +18,13 @@ import numpy as np
 from jitterloop.analysis.diagnose.effects import REGISTRY, Fitted, registered
 from jitterloop.analysis.diagnose.effects.packet_loss import (
     LossPosterior,
-    decode_losses,
     loss_posteriors,
     loss_rate_ml,
     refit_loss_rate,
 )
 from jitterloop.analysis.diagnose.simulation import Segment
 
-__all__ = ["Fitted", "CANDIDATES", "fit_candidate", "predict_candidate", "decode_losses", "loss_posteriors",
+__all__ = ["Fitted", "CANDIDATES", "fit_candidate", "predict_candidate", "loss_posteriors",
            "loss_rate_ml", "LossPosterior", "refit_loss_rate"]
 
 #: Candidate names -> their fit hook, in the order they are tried.

@@ -23,7 +23,7 @@ from jitterloop.plant.lti import LtiPlant
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel, load_csv
 from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
 
-__all__ = ["RealDataset", "REAL_DATASETS", "REAL_ROOT", "fit_output_error", "real_nominal"]
+__all__ = ["RealDataset", "REAL_DATASETS", "REAL_ROOT", "fit_output_error"]
 
 REAL_ROOT = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
 
@@ -172,11 +172,3 @@ REAL_DATASETS: dict[str, RealDataset] = {
         ),
     )
 }
-
-
-def real_nominal(name: str) -> RealDataset:
-    """Look a real data set up by name; an unknown name lists the valid ones."""
-    try:
-        return REAL_DATASETS[name]
-    except KeyError:
-        raise ValueError(f"unknown real data set {name!r}; valid: {', '.join(REAL_DATASETS)}") from None

@@ -24,8 +24,7 @@ from jitterloop.plant.effects import PacketLoss
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
 from jitterloop.analysis.diagnose.simulation import Segment, predict
 
-__all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml", "decode_losses",
-           "refit_loss_rate"]
+__all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml", "refit_loss_rate"]
 
 
 def _pulse_response(seg: Segment, n: int) -> tuple[np.ndarray, int]:
@@ -172,11 +171,6 @@ def loss_rate_ml(log_lr, observable, lo: float = 1e-4, hi: float = 0.9) -> float
     res = minimize_scalar(lambda p: -float(np.sum(np.log1p(p * ratio))), bounds=(lo, hi), method="bounded",
                           options={"xatol": 1e-7})
     return float(res.x)
-
-
-def decode_losses(seg: Segment, p: float, sigma2: float) -> np.ndarray:
-    """Maximum-posterior loss flags (``q > 1/2``) of :func:`loss_posteriors`."""
-    return loss_posteriors(seg, p, sigma2).q > 0.5
 
 
 def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2_0: float | None = None) -> Fitted:
