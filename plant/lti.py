@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["LtiPlant", "PlantPreset", "PRESETS", "plant_from_tf", "preset"]
+__all__ = ["LtiPlant", "PlantError", "PlantPreset", "PRESETS", "plant_from_tf", "plant_from_ss", "plant_from_zpk", "preset"]
 
 
 class PlantError(ValueError):
@@ -141,6 +141,83 @@ def plant_from_tf(num, den=None) -> LtiPlant:
             raise PlantError(f"expected a continuous-time system, got dt = {num.dt}")
         return LtiPlant(tuple(num.num[0][0]), tuple(num.den[0][0]))
     return LtiPlant(tuple(np.atleast_1d(num)), tuple(np.atleast_1d(den)))
+
+
+def plant_from_ss(A, B, C, D=0.0) -> LtiPlant:
+    """Build a plant from a continuous SISO state-space model ``(A, B, C, D)``.
+
+    The transfer function ``C (sI - A)^-1 B + D`` is formed exactly from the
+    characteristic polynomial and the Markov-free identity
+    ``C adj(sI - A) B = det(sI - A + B C) - det(sI - A)``, so no numerical
+    transfer-function routine stands between the matrices and the plant.
+
+    Parameters
+    ----------
+    A : array_like (n, n)
+    B : array_like (n,) or (n, 1)
+    C : array_like (n,) or (1, n)
+    D : float
+        Direct feedthrough; it must be 0 (the plant is held strictly proper).
+
+    Raises
+    ------
+    PlantError
+        Shapes that are not SISO, non-finite entries, ``D != 0``.
+
+    Examples
+    --------
+    >>> p = plant_from_ss([[0, 1], [-1.5, -0.5]], [[0], [1.5]], [[1, 0]])
+    >>> [round(c, 9) for c in p.num], [round(c, 9) for c in p.den]
+    ([1.5], [1.0, 0.5, 1.5])
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    n = A.shape[0]
+    if A.shape != (n, n) or n < 1:
+        raise PlantError(f"A: expected a square matrix, got shape {A.shape}")
+    B = np.asarray(B, dtype=float).reshape(-1)
+    C = np.asarray(C, dtype=float).reshape(-1)
+    if B.size != n:
+        raise PlantError(f"B: expected {n} entries (one input), got shape {np.shape(B)}")
+    if C.size != n:
+        raise PlantError(f"C: expected {n} entries (one output), got shape {np.shape(C)}")
+    D = np.asarray(D, dtype=float).reshape(-1)
+    if D.size != 1:
+        raise PlantError(f"D: expected a scalar (one input, one output), got shape {np.shape(D)}")
+    if not all(np.all(np.isfinite(m)) for m in (A, B, C, D)):
+        raise PlantError("A, B, C, D: expected finite entries")
+    if D[0] != 0.0:
+        raise PlantError(f"D: expected 0 (a strictly proper plant; direct feedthrough is not modelled), got {D[0]!r}")
+    den = np.real(np.poly(A))
+    # det(sI - A + B C) = det(sI - A) (1 + C (sI - A)^-1 B): the numerator is the difference
+    num = np.real(np.poly(A - np.outer(B, C))) - den
+    scale = np.abs(num).max(initial=0.0)
+    lead = 0
+    while lead < num.size - 1 and abs(num[lead]) <= 1e-12 * scale:  # round-off left of the true degree
+        lead += 1
+    return LtiPlant(tuple(num[lead:]), tuple(den))
+
+
+def plant_from_zpk(zeros, poles, gain) -> LtiPlant:
+    """Build a plant from its zeros, poles (complex ones in conjugate pairs) and gain.
+
+    ``G(s) = gain prod(s - z_i) / prod(s - p_i)``.
+
+    Examples
+    --------
+    >>> plant_from_zpk([], [-1.0, -2.0], 2.0).den
+    (1.0, 3.0, 2.0)
+    """
+    z = np.asarray(zeros, dtype=complex).reshape(-1)
+    p = np.asarray(poles, dtype=complex).reshape(-1)
+    for what, r in (("zeros", z), ("poles", p)):
+        if not np.all(np.isfinite(r)):
+            raise PlantError(f"{what}: expected finite values")
+        if not np.allclose(np.sort_complex(r), np.sort_complex(np.conj(r)), rtol=0, atol=1e-12 * (1 + np.abs(r).max(initial=0))):
+            raise PlantError(f"{what}: complex values must come in conjugate pairs, got {r.tolist()}")
+    if not (np.isfinite(gain) and gain != 0):
+        raise PlantError(f"gain: expected a finite non-zero number, got {gain!r}")
+    num = float(gain) * np.real(np.poly(z)) if z.size else np.array([float(gain)])
+    return LtiPlant(tuple(num), tuple(np.real(np.poly(p))))
 
 
 @dataclass(frozen=True)

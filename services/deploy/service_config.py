@@ -110,7 +110,7 @@ def _scenario(path, i: int, d) -> Scenario:
     for req in ("plant", "delay", "model"):
         if req not in d:
             raise _err(path, f"{where}.{req}", "missing")
-    if d["plant"] not in PRESETS:
+    if d.get("den") is None and d["plant"] not in PRESETS:  # a user plant (num/den) names itself
         raise _err(path, f"{where}.plant", f"unknown plant {d['plant']!r}; valid plants: {', '.join(PRESETS)}")
     if not isinstance(d["delay"], str) or d["delay"] not in DELAY_PROFILES:
         raise _err(path, f"{where}.delay", f"unknown delay profile {d['delay']!r}; valid: {', '.join(DELAY_PROFILES)}")

@@ -16,23 +16,26 @@ from __future__ import annotations
 
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 
+import numpy as np
+
 from jitterloop.plant.arx import arx_model
-from jitterloop.plant.delays import DelayProfile, delay_profile
-from jitterloop.plant.lti import preset
+from jitterloop.plant.delays import DelayProfile, FileDelays, delay_profile
+from jitterloop.plant.lti import LtiPlant, PlantPreset, preset
 from jitterloop.protocol.codec import ACTUATION_IDS, SAMPLE_IDS, Codec
 
 from jitterloop.services.nodes.actuator import ActuatorNode
-from jitterloop.services.nodes.controller import ControllerConfig, ControllerNode
-from jitterloop.services.nodes.bus import BusConfig, CanBusNode
+from jitterloop.services.nodes.controller import ControllerConfig, ControllerNode, initial_guess
+from jitterloop.services.nodes.bus import BackgroundSource, BusConfig, CanBusNode
+from jitterloop.services.nodes.fixed_control import pid_controller, rst_controller
 from jitterloop.services.nodes.plant_host import PlantNode
-from jitterloop.services.nodes.pole_placement import design_spec
+from jitterloop.services.nodes.pole_placement import DESIGN_PRESETS, Controller, DesignSpec, continuous_poly, design_spec
 from jitterloop.services.nodes.sensor import SensorNode
 from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.wiring import Wiring
 from jitterloop.plant.paper import N_SAMPLES as PAPER_N_SAMPLES
 
-__all__ = ["Scenario", "N_SAMPLES", "LINKS", "NODE_NAMES", "BITRATE", "bus_config", "build_node", "build_nodes",
-           "build_loop", "paper_scenarios"]
+__all__ = ["Scenario", "N_SAMPLES", "LINKS", "NODE_NAMES", "BITRATE", "CONTROLLER_KINDS", "background_sources",
+           "bus_config", "build_node", "build_nodes", "build_loop", "paper_scenarios"]
 
 #: The paper's run length (:data:`jitterloop.plant.paper.N_SAMPLES`).
 N_SAMPLES = PAPER_N_SAMPLES
@@ -46,6 +49,22 @@ LINKS = (
     "bus.rx_actuator -> actuator.rx",
     "actuator.u -> plant.u",
 )
+
+#: What ``Scenario.controller`` may be.
+CONTROLLER_KINDS = ("adaptive", "rst", "pid")
+
+
+def _tuples(v):
+    """Lists (from JSON or TOML) as tuples, all the way down."""
+    return tuple(_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+
+def _z_poly(poles, h: float) -> np.ndarray:
+    """Polynomial in ``q^-1`` with roots ``exp(s h)`` for poles given as ``(re, im)`` pairs."""
+    if not poles:
+        return np.ones(1)
+    return continuous_poly([complex(float(re), float(im)) for re, im in poles], h)
+
 
 #: Default bus bitrate (bit/s): an 8-byte frame takes about 0.25 ms, so M1
 #: and M2 fit inside the second-order plant's 0.76 ms reference delay.
@@ -82,6 +101,55 @@ class Scenario:
     half_period : int, optional
         Overrides the reference's half period in samples (sweeps keep the
         experiment in seconds when they change ``h``).
+
+    The fields below (all defaulting to the paper's behaviour) describe any
+    loop; a scenario file (:mod:`jitterloop.services.loop.scenario_file`,
+    ``docs/scenarios.md``) sets them field by field.
+
+    num, den : tuple of float, optional
+        A user plant ``num(s)/den(s)`` (continuous, SISO, strictly proper);
+        ``plant`` is then only its name and ``h`` is required.
+    input_delay : float
+        Dead time of the plant's input (s), on top of the network's delay.
+    ref_delay : float, optional
+        The constant MAC + computing delay of the delay profiles (default: the
+        preset's; 0 for a user plant, whose frames then bring their own bus time).
+    ise_window : tuple of float, optional
+        ``(t_start, t_end)`` of the ISE (default: the preset's; the whole run
+        for a user plant).
+    reference_amplitude : float, optional
+        The square wave's amplitude (default 1).
+    reference : tuple of float, optional
+        ``r(k)`` sample by sample (steps or a file), the last value held.
+    controller : str
+        ``"adaptive"`` (RLS + pole placement, the paper's), ``"rst"`` or ``"pid"``.
+    order : int, optional
+        ARX order ``n`` of the adaptive controller (default: the plant's).
+    poles, observer_poles : tuple of (re, im), optional
+        Closed-loop and observer poles in ``s`` (rad/s), every complex pole
+        with its conjugate (default: the paper's design for a preset; none
+        for the observer of a user plant).
+    lam, p0 : float, optional
+        RLS forgetting factor and initial covariance scale.
+    theta0 : tuple of float, optional
+        Initial estimate ``[a1..an, b1..b_nb]``.
+    initial_pole : float, optional
+        The pole of the default initial guess (default 0.5).
+    u_limits : tuple of float, optional
+        The controller's output range.
+    rst : tuple of three tuples, optional
+        ``(R, S, T)`` in ``q^-1`` for ``controller = "rst"``.
+    pid : tuple of float, optional
+        ``(kp, ki, kd, tf)`` for ``controller = "pid"``.
+    delay_params : tuple of (name, value)
+        Further parameters of the delay profile (``gam``'s shape and scale).
+    delay_values : tuple of float, optional
+        The delays of ``delay = "file"`` held in the scenario itself (from a
+        file or an earlier recording's ``applied`` channel).
+    background : tuple of (message, period, offset, sporadic)
+        Background traffic on the bus.
+    bit_error_rate : float
+        Probability that any one bit on the bus is corrupted.
     """
 
     plant: str
@@ -96,14 +164,68 @@ class Scenario:
     bitrate: int = BITRATE
     loop: str = "l1"
     half_period: int | None = None
+    num: tuple[float, ...] | None = None
+    den: tuple[float, ...] | None = None
+    input_delay: float = 0.0
+    ref_delay: float | None = None
+    ise_window: tuple[float, float] | None = None
+    reference_amplitude: float | None = None
+    reference: tuple[float, ...] | None = None
+    controller: str = "adaptive"
+    order: int | None = None
+    poles: tuple[tuple[float, float], ...] | None = None
+    observer_poles: tuple[tuple[float, float], ...] | None = None
+    lam: float | None = None
+    p0: float | None = None
+    theta0: tuple[float, ...] | None = None
+    initial_pole: float | None = None
+    u_limits: tuple[float, float] | None = None
+    rst: tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None = None
+    pid: tuple[float, ...] | None = None
+    delay_params: tuple[tuple[str, float], ...] = ()
+    delay_values: tuple[float, ...] | None = None
+    background: tuple[tuple, ...] = ()
+    bit_error_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        # JSON and TOML bring lists: hold tuples, so that a scenario read back equals the one written
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, list):
+                object.__setattr__(self, f.name, _tuples(v))
 
     @property
-    def preset(self):
-        return preset(self.plant)
+    def custom(self) -> bool:
+        """True for a user plant (``num``/``den``), False for a preset of the paper."""
+        return self.den is not None
+
+    def plant_model(self) -> LtiPlant:
+        """The plant: the preset's, or ``num/den`` (a :class:`~jitterloop.plant.lti.PlantError` if not a plant)."""
+        if self.den is None:
+            return preset(self.plant).plant
+        return LtiPlant(tuple(self.num if self.num is not None else ()), tuple(self.den))
+
+    @property
+    def preset(self) -> PlantPreset:
+        """The plant with its period, constant delay and ISE window (a preset, or one made for a user plant)."""
+        if self.den is None:
+            p = preset(self.plant)
+            if self.ref_delay is None and self.ise_window is None:
+                return p
+            return PlantPreset(p.name, p.plant, p.h, p.ref_delay if self.ref_delay is None else float(self.ref_delay),
+                               p.ise_window if self.ise_window is None else tuple(self.ise_window))
+        if self.h is None:
+            raise ValueError("sampling.h: a user plant needs its sampling period")
+        h = float(self.h)
+        window = (0.0, self.n_samples * h) if self.ise_window is None else tuple(float(t) for t in self.ise_window)
+        return PlantPreset(self.plant, self.plant_model(), h, 0.0 if self.ref_delay is None else float(self.ref_delay),
+                           window)
 
     @property
     def period(self) -> float:
-        return self.preset.h if self.h is None else float(self.h)
+        if self.h is None:
+            return self.preset.h
+        return float(self.h)
 
     def to_dict(self) -> dict:
         """Every field as plain values: what a recording stores to be run again (:meth:`from_dict`)."""
@@ -125,27 +247,86 @@ class Scenario:
 
     def profile(self) -> DelayProfile:
         p = self.preset
-        return delay_profile(self.delay, self.period, p.ref_delay, self.delay_file, self.delay_bound)
+        if self.delay == "file" and self.delay_values is not None:
+            return FileDelays(self.period, p.ref_delay, tuple(float(t) for t in self.delay_values), self.delay_file)
+        return delay_profile(self.delay, self.period, p.ref_delay, self.delay_file, self.delay_bound,
+                             **dict(self.delay_params))
+
+    def design(self) -> DesignSpec:
+        """Closed-loop and observer polynomials in ``q^-1`` (the paper's design unless ``poles`` is set)."""
+        h = self.period
+        if self.poles is None:
+            if self.custom:
+                raise ValueError("controller.poles: an adaptive controller of a user plant needs its design poles")
+            return design_spec(self.plant, h)
+        obs = self.observer_poles
+        if obs is None and not self.custom:
+            obs = tuple((z.real, z.imag) for z in DESIGN_PRESETS[self.plant]()[1]) if self.plant in DESIGN_PRESETS else ()
+        return DesignSpec(_z_poly(self.poles, h), _z_poly(obs or (), h))
+
+    def fixed_controller(self) -> Controller | None:
+        """The fixed ``R/S/T`` of ``controller = "rst"`` or ``"pid"`` (``None`` when adaptive)."""
+        if self.controller == "adaptive":
+            return None
+        if self.controller == "rst":
+            if self.rst is None or len(self.rst) != 3:
+                raise ValueError("controller.R/S/T: an rst controller needs R, S and T")
+            return rst_controller(*self.rst)
+        if self.controller == "pid":
+            if self.pid is None or not 3 <= len(self.pid) <= 4:
+                raise ValueError("controller.kp/ki/kd: a pid controller needs kp, ki and kd")
+            return pid_controller(*self.pid[:3], self.period, *(self.pid[3:] or (0.0,)))
+        raise ValueError(f"controller.kind: expected one of {', '.join(CONTROLLER_KINDS)}, got {self.controller!r}")
 
     def controller_config(self) -> ControllerConfig:
         p = self.preset
         hp = self.half_period
         if hp is not None and not (isinstance(hp, int) and not isinstance(hp, bool) and hp >= 1):
             raise ValueError(f"scenario: half_period must be a whole number of samples >= 1, got {hp!r}")
-        cfg = ControllerConfig(arx_model(p.plant.order, self.model), design_spec(self.plant, self.period))
-        return cfg if self.half_period is None else replace(cfg, half_period=int(self.half_period))
+        fixed = self.fixed_controller()
+        order = p.plant.order if self.order is None else self.order
+        spec = DesignSpec(np.ones(1), np.ones(1)) if fixed is not None else self.design()
+        cfg = ControllerConfig(arx_model(order, self.model), spec)
+        if self.half_period is not None:
+            cfg = replace(cfg, half_period=int(self.half_period))
+        extra = {}
+        if fixed is not None:
+            extra["fixed"] = fixed
+        for name, value in (("lam", self.lam), ("p0", self.p0), ("reference_amplitude", self.reference_amplitude)):
+            if value is not None:
+                extra[name] = float(value)
+        if self.u_limits is not None:
+            extra["u_limits"] = (float(self.u_limits[0]), float(self.u_limits[1]))
+        if self.reference is not None:
+            extra["reference_values"] = tuple(float(r) for r in self.reference)
+        if self.theta0 is not None:
+            extra["theta0"] = tuple(float(v) for v in self.theta0)
+        elif self.initial_pole is not None:
+            extra["theta0"] = tuple(initial_guess(cfg.structure, float(self.initial_pole)).tolist())
+        return replace(cfg, **extra) if extra else cfg
+
+
+def background_sources(scenario: Scenario) -> tuple[BackgroundSource, ...]:
+    """The scenario's background traffic as bus sources."""
+    return tuple(BackgroundSource(str(m), float(per), float(off), bool(spor)) for m, per, off, spor in scenario.background)
 
 
 def bus_config(scenario: Scenario) -> BusConfig:
     """The bus of one loop: M1 to the controller, M2 (delay injected) to the actuator."""
     taus = scenario.profile().sequence(scenario.n_samples, scenario.seed)
     loop = scenario.loop
+    extra = {}
+    if scenario.background:
+        extra["background"] = background_sources(scenario)
+    if scenario.bit_error_rate:
+        extra["bit_error_rate"] = float(scenario.bit_error_rate)
     return BusConfig(
         bitrate=scenario.bitrate,
         senders=("sensor", "controller"),
         receivers={"controller": (SAMPLE_IDS[loop],), "actuator": (ACTUATION_IDS[loop],)},
         inject={ACTUATION_IDS[loop]: tuple(taus)},
         seed=scenario.seed,
+        **extra,
     )
 
 
@@ -166,7 +347,8 @@ _BUILD = {
     "actuator": lambda sc, o, codec: ActuatorNode(sc.loop, codec=codec, secoc=o.secoc, watchdog=o.watchdog,
                                                   fail_safe=o.fail_safe),
     "plant": lambda sc, o, codec: PlantNode(sc.preset.plant, sc.noise_std,
-                                            seed=None if sc.noise_std == 0 else sc.seed + 1),
+                                            seed=None if sc.noise_std == 0 else sc.seed + 1,
+                                            **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),
 }
 
 #: The nodes of one loop, in the order of the wiring.

@@ -114,6 +114,13 @@ class ControllerConfig:
         Samples per half period of the square-wave reference.
     reference_amplitude : float
         Its amplitude (``-1`` starts with the negative half).
+    fixed : Controller, optional
+        A fixed ``R/S/T`` controller (a scenario's ``rst`` or ``pid``): no RLS
+        update and no design, the estimate stays ``theta0`` (default: the
+        adaptive pole placement).
+    reference_values : tuple of float, optional
+        ``r(k)`` sample by sample (a scenario's steps or reference file),
+        the last value held after the end; replaces the square wave.
     """
 
     structure: ArxStructure
@@ -124,9 +131,13 @@ class ControllerConfig:
     u_limits: tuple[float, float] = U_LIMITS
     half_period: int = HALF_PERIOD
     reference_amplitude: float = REFERENCE_AMPLITUDE
+    fixed: Controller | None = None
+    reference_values: tuple[float, ...] | None = None
 
     def reference(self, k: int) -> float:
-        """``r(k)``: the square wave of this configuration."""
+        """``r(k)``: the square wave of this configuration, or its sample-by-sample values."""
+        if self.reference_values is not None:
+            return self.reference_values[min(k, len(self.reference_values) - 1)]
         return square_wave(k, self.half_period, self.reference_amplitude)
 
 
@@ -173,6 +184,8 @@ class ControllerNode:
         st = config.structure
         theta0 = initial_guess(st) if config.theta0 is None else np.asarray(config.theta0, float)
         depth = max(st.n, st.nb, config.spec.Ao.size, 3) + 1
+        if config.fixed is not None:  # a fixed controller's own orders
+            depth = max(depth, config.fixed.R.size, config.fixed.S.size, config.fixed.T.size)
         self.state = ControllerState(
             rls=rls_init(theta0, config.p0),
             controller=None,
@@ -180,7 +193,8 @@ class ControllerNode:
             u_hist=(0.0,) * depth,
             r_hist=(0.0,) * depth,
         )
-        self.state = replace(self.state, controller=self._design(self.state.rls.theta)[0])
+        first = config.fixed if config.fixed is not None else self._design(self.state.rls.theta)[0]
+        self.state = replace(self.state, controller=first)
 
     def _design(self, theta) -> tuple[Controller | None, bool]:
         A, B = self.config.structure.split(theta)
@@ -261,7 +275,9 @@ class ControllerNode:
         s = self._fill_gap(self.state, k)
         st = cfg.structure
         hold, rls_held, rls_rejected = s.hold, s.rls_held, s.rls_rejected
-        if hold > 0:  # the regressor holds filled-in values: no update
+        if cfg.fixed is not None:  # a fixed controller: no identification
+            rls = s.rls
+        elif hold > 0:  # the regressor holds filled-in values: no update
             rls = s.rls
             hold, rls_held = hold - 1, rls_held + 1
         else:

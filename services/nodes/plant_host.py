@@ -7,10 +7,15 @@ its first event propagates it to the present with the input
 held (exactly: the physics does not stop while its simulator is down;
 commands sent meanwhile reached no one, and the measurement noise stream
 starts again from its seed).
+
+With ``input_delay = L > 0`` (a scenario's plant dead time) an applied
+input reaches the process ``L`` seconds later: the host holds it and wakes
+itself then. Inputs still in flight are not part of ``state``.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 
 from jitterloop.plant.lti import LtiPlant
@@ -33,9 +38,14 @@ class PlantNode:
     outputs = ("y",)
     feedthrough = {"read": ("y",), "u": ()}
 
-    def __init__(self, plant: LtiPlant, noise_std: float = 0.0, seed: int | None = None, name: str = "plant"):
+    def __init__(self, plant: LtiPlant, noise_std: float = 0.0, seed: int | None = None, name: str = "plant",
+                 input_delay: float = 0.0):
+        if not (isinstance(input_delay, (int, float)) and math.isfinite(input_delay) and input_delay >= 0):
+            raise ValueError(f"plant: expected input_delay >= 0 s, got {input_delay!r}")
         self.name = name
         self.sim = PlantSimulator(plant, noise_std=noise_std, seed=seed)
+        self.input_delay = float(input_delay)
+        self._pending: list[tuple[float, float]] = []  # (due, u): inputs on their way through the dead time
         self.restored = False  # True when the state came from a checkpoint
 
     @property
@@ -67,11 +77,17 @@ class PlantNode:
         return Step(telemetry=({"ch": "plant_init", "t": now, "x": self.sim.state.x.tolist()},))
 
     def on_timer(self, now: float) -> Step:
-        return Step()
+        while self._pending and self._pending[0][0] <= now:  # the input delay has run out
+            due, u = self._pending.pop(0)
+            self.sim.apply(due, u)
+        return Step(wake=self._pending[0][0] if self._pending else None)
 
     def on_message(self, now: float, port: str, msg) -> Step:
         if isinstance(msg, Read):
             return Step(sends=(Send("y", Output(msg.k, self.sim.measure(now))),))
+        if isinstance(msg, Applied) and self.input_delay > 0:  # reaches the process after its dead time
+            self._pending.append((now + self.input_delay, float(msg.u)))
+            return Step(wake=self._pending[0][0])
         if isinstance(msg, Applied):
             self.sim.apply(now, msg.u)
             return Step()

@@ -237,7 +237,8 @@ def build_shared_bus(
             ControllerNode(sc.controller_config(), loop, name=node_name(loop, "controller"), codec=codec),
             ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec),
             PlantNode(sc.preset.plant, sc.noise_std, seed=None if sc.noise_std == 0 else sc.seed + 1,
-                      name=node_name(loop, "plant")),
+                      name=node_name(loop, "plant"),
+                      **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),
         ]
         links += loop_links(loop)
     return Wiring(nodes, links)

@@ -1,0 +1,690 @@
+"""Scenario files: any loop (or several on one bus) in TOML, validated field by field.
+
+A scenario file describes the plant, the sampling, the reference, the
+controller, the delay and the network of one loop, or of several loops
+sharing one bus (``[[loop]]`` tables); ``docs/scenarios.md`` documents every
+field and ``scenarios/`` ships the paper's loops and test plants. Reading a
+file gives one :class:`~jitterloop.services.loop.scenario.Scenario` per loop
+(the flat dataclass every runtime builds its nodes from), checked before
+anything starts (:func:`validate`): every error is a :class:`ScenarioError`
+whose one-line message names the file and the field.
+
+:func:`scenario_toml` writes scenarios back as a file that reads back to
+equal scenarios (floats by their shortest round-trip ``repr``): every
+recording carries it, and ``jitterloop run --scenario`` of the extracted file
+runs the recorded scenario again.
+
+Examples
+--------
+>>> sf = scenario_from_toml('''
+... name = "dc-motor"
+... [plant]
+... num = [10.0]
+... den = [0.5, 1.0]
+... [sampling]
+... h = 0.05
+... samples = 40
+... [controller]
+... model = 2
+... poles = [-8.0]
+... ''')
+>>> sc = sf.loops[0]
+>>> sc.den, sc.h, sc.model, sc.poles
+((0.5, 1.0), 0.05, 2, ((-8.0, 0.0),))
+>>> scenario_from_toml(scenario_toml(sf.loops)).loops == sf.loops
+True
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from jitterloop.plant.delays import DELAY_PROFILES, DelayProfileError, read_delay_file
+from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
+from jitterloop.plant.lti import PRESETS, PlantError, plant_from_ss, plant_from_zpk
+from jitterloop.protocol.bit_timing import VALID_BITRATES
+from jitterloop.protocol.codec import ACTUATION_IDS, BACKGROUND_IDS, LOOPS, SAMPLE_IDS
+
+from jitterloop.services.loop.scenario import CONTROLLER_KINDS, N_SAMPLES, Scenario
+from jitterloop.services.nodes.pole_placement import SingularDesign, design
+
+__all__ = ["ScenarioError", "ScenarioFile", "load_scenario_file", "scenario_from_toml", "scenario_toml",
+           "validate", "validate_loops", "poles_from_spec"]
+
+_TOP = ("name", "seed", "plant", "sampling", "reference", "controller", "delay", "network", "loop")
+_LOOP = ("name", "seed", "loop", "plant", "sampling", "reference", "controller", "delay", "network")
+_TABLES = {
+    "plant": ("preset", "num", "den", "A", "B", "C", "D", "zeros", "poles", "gain", "input_delay", "noise_std"),
+    "sampling": ("h", "samples", "ise_window"),
+    "reference": ("kind", "amplitude", "half_period", "steps", "file", "column", "values"),
+    "controller": ("kind", "model", "order", "poles", "observer", "forgetting_factor", "p0", "initial_guess",
+                   "initial_pole", "u_limits", "R", "S", "T", "kp", "ki", "kd", "tf"),
+    "delay": ("profile", "ref", "bound", "file", "recording", "values", "source", "shape", "scale"),
+    "network": ("bitrate", "bit_error_rate", "background", "loop"),
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot run: the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class ScenarioFile:
+    """What a scenario file holds.
+
+    Attributes
+    ----------
+    loops : tuple of Scenario
+        One per loop (several share one bus, each with its own ``loop`` ids).
+    name : str
+        The file's ``name`` (or its stem).
+    path : str or None
+        Where it was read from.
+    """
+
+    loops: tuple[Scenario, ...]
+    name: str = "scenario"
+    path: str | None = None
+
+    @property
+    def scenario(self) -> Scenario:
+        """The one loop of a single-loop file (a :class:`ScenarioError` for several)."""
+        if len(self.loops) != 1:
+            raise ScenarioError(f"{self.path or 'scenario'}: holds {len(self.loops)} loops, expected one")
+        return self.loops[0]
+
+
+def _fail(where: str, field: str, msg: str) -> ScenarioError:
+    return ScenarioError(f"{where}: {field}: {msg}" if where else f"{field}: {msg}")
+
+
+def _num(v, field, where, lo=None, hi=None, lo_open=False, integer=False):
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if integer:
+        ok = ok and isinstance(v, int)
+    if ok and lo is not None:
+        ok = v > lo if lo_open else v >= lo
+    if ok and hi is not None:
+        ok = v <= hi
+    if not ok:
+        rng = "" if lo is None else f" {'>' if lo_open else '>='} {lo}"
+        rng += "" if hi is None else f" and <= {hi}"
+        raise _fail(where, field, f"expected {'a whole number' if integer else 'a finite number'}{rng}, got {v!r}")
+    return int(v) if integer else float(v)
+
+
+def _vec(v, field, where, min_len=1):
+    if not (isinstance(v, (list, tuple)) and len(v) >= min_len):
+        raise _fail(where, field, f"expected a list of at least {min_len} number(s), got {v!r}")
+    return tuple(_num(x, f"{field}[{i}]", where) for i, x in enumerate(v))
+
+
+def poles_from_spec(spec, field: str = "poles", where: str = "") -> tuple[tuple[float, float], ...]:
+    """Poles as ``(re, im)`` pairs from a file's list.
+
+    Each item is a number (a real pole), ``[re, im]`` (the pair ``re +- im j``)
+    or a table ``{wn = .., zeta = ..}`` (the pair of natural frequency ``wn``
+    and damping ``zeta < 1``, as the paper specifies its second-order design).
+
+    Examples
+    --------
+    >>> poles_from_spec([-0.2, [-1.0, 2.0]])
+    ((-0.2, 0.0), (-1.0, 2.0), (-1.0, -2.0))
+    """
+    if not isinstance(spec, (list, tuple)):
+        raise _fail(where, field, f"expected a list of poles (numbers, [re, im] pairs or {{wn, zeta}} tables), got {spec!r}")
+    out: list[tuple[float, float]] = []
+    for i, p in enumerate(spec):
+        f = f"{field}[{i}]"
+        if isinstance(p, dict):
+            extra = set(p) - {"wn", "zeta"}
+            if extra or set(p) != {"wn", "zeta"}:
+                raise _fail(where, f, f"expected a table with wn and zeta, got {p!r}")
+            wn = _num(p["wn"], f + ".wn", where, 0, lo_open=True)
+            zeta = _num(p["zeta"], f + ".zeta", where, 0)
+            if zeta >= 1:
+                raise _fail(where, f + ".zeta", f"expected zeta < 1 (a complex pair; give real poles as numbers), got {zeta}")
+            wd = wn * np.sqrt(1.0 - zeta**2)  # as pole_placement._second_order_poles
+            out += [(float(-zeta * wn), float(wd)), (float(-zeta * wn), float(-wd))]
+        elif isinstance(p, (list, tuple)):
+            if len(p) != 2:
+                raise _fail(where, f, f"expected [re, im], got {p!r}")
+            re, im = _num(p[0], f + "[0]", where), _num(p[1], f + "[1]", where)
+            out += [(re, im), (re, -im)] if im != 0 else [(re, 0.0)]
+        else:
+            out.append((_num(p, f, where), 0.0))
+    return tuple(out)
+
+
+def _table(d, key, where, allowed):
+    t = d.get(key, {})
+    if not isinstance(t, dict):
+        raise _fail(where, key, f"expected a table, got {t!r}")
+    unknown = sorted(set(t) - set(allowed))
+    if unknown:
+        raise _fail(where, f"{key}.{unknown[0]}", f"unknown field; valid fields: {', '.join(allowed)}")
+    return t
+
+
+def _read_column(path: Path, column: str, where: str, field: str) -> tuple[float, ...]:
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise _fail(where, field, f"cannot read {path} ({exc.strerror})") from None
+    if not rows or column not in rows[0]:
+        raise _fail(where, field, f"{path}: expected a header row with a {column!r} column and values below it")
+    try:
+        return tuple(float(r[column]) for r in rows)
+    except (TypeError, ValueError):
+        raise _fail(where, field, f"{path}: expected numbers in column {column!r}") from None
+
+
+def _loop(d: dict, where: str, base: Path, shared: dict, applied_delays) -> Scenario:
+    kw: dict = {}
+    name = d.get("name", shared.get("name", "loop"))
+    if not isinstance(name, str) or not name:
+        raise _fail(where, "name", f"expected a non-empty string, got {name!r}")
+    kw["seed"] = _num(d.get("seed", shared.get("seed", 0)), "seed", where, 0, integer=True)
+
+    plant = _table(d, "plant", where, _TABLES["plant"])
+    forms = [k for k, keys in (("preset", ("preset",)), ("num/den", ("num", "den")), ("A/B/C/D", ("A", "B", "C", "D")),
+                               ("zeros/poles/gain", ("zeros", "poles", "gain"))) if any(x in plant for x in keys)]
+    if len(forms) != 1:
+        raise _fail(where, "plant", "expected exactly one of preset, num/den, A/B/C/D or zeros/poles/gain"
+                    + (f", got {' and '.join(forms)}" if forms else ""))
+    form = forms[0]
+    try:
+        if form == "preset":
+            if plant["preset"] not in PRESETS:
+                raise _fail(where, "plant.preset", f"unknown preset {plant['preset']!r}; valid: {', '.join(PRESETS)}")
+            kw["plant"] = plant["preset"]
+        else:
+            if form == "num/den":
+                for k in ("num", "den"):
+                    if k not in plant:
+                        raise _fail(where, f"plant.{k}", "missing (a transfer function needs num and den)")
+                num, den = _vec(plant["num"], "plant.num", where), _vec(plant["den"], "plant.den", where)
+                dn = len(num) - next((i for i, c in enumerate(num) if c != 0), len(num))
+                dd = len(den) - next((i for i, c in enumerate(den) if c != 0), len(den))
+                if dn >= dd:
+                    raise _fail(where, "plant.num", f"improper or biproper plant: deg num = {dn - 1} >= deg den = {dd - 1} "
+                                "(expected a strictly proper transfer function)")
+                from_form = (num, den)
+            elif form == "A/B/C/D":
+                for k in ("A", "B", "C"):
+                    if k not in plant:
+                        raise _fail(where, f"plant.{k}", "missing (a state-space plant needs A, B and C)")
+                p = plant_from_ss(plant["A"], plant["B"], plant["C"], plant.get("D", 0.0))
+                from_form = (p.num, p.den)
+            else:
+                for k in ("poles", "gain"):
+                    if k not in plant:
+                        raise _fail(where, f"plant.{k}", "missing (a zero-pole-gain plant needs poles and gain)")
+                z = [complex(*x) if isinstance(x, (list, tuple)) else x for x in plant.get("zeros", [])]
+                p = [complex(*x) if isinstance(x, (list, tuple)) else x for x in plant["poles"]]
+                if len(z) >= len(p):
+                    raise _fail(where, "plant.zeros", f"improper or biproper plant: {len(z)} zeros >= {len(p)} poles")
+                pl = plant_from_zpk(z, p, plant["gain"])
+                from_form = (pl.num, pl.den)
+            kw["plant"] = name
+            kw["num"], kw["den"] = tuple(map(float, from_form[0])), tuple(map(float, from_form[1]))
+    except (PlantError, TypeError) as exc:
+        raise _fail(where, "plant", str(exc)) from None
+    if "input_delay" in plant:
+        kw["input_delay"] = _num(plant["input_delay"], "plant.input_delay", where, 0)
+    if "noise_std" in plant:
+        kw["noise_std"] = _num(plant["noise_std"], "plant.noise_std", where, 0)
+
+    smp = _table(d, "sampling", where, _TABLES["sampling"])
+    if "h" in smp:
+        kw["h"] = _num(smp["h"], "sampling.h", where, 0, lo_open=True)
+    elif form != "preset":
+        raise _fail(where, "sampling.h", "missing (a user plant needs its sampling period)")
+    kw["n_samples"] = _num(smp.get("samples", N_SAMPLES), "sampling.samples", where, 1, integer=True)
+    if "ise_window" in smp:
+        w = _vec(smp["ise_window"], "sampling.ise_window", where, 2)
+        if len(w) != 2 or not 0 <= w[0] < w[1]:
+            raise _fail(where, "sampling.ise_window", f"expected [t_start, t_end] with 0 <= t_start < t_end, got {list(w)}")
+        kw["ise_window"] = w
+
+    ref = _table(d, "reference", where, _TABLES["reference"])
+    kind = ref.get("kind", "square")
+    if kind == "square":
+        for k in ("steps", "file", "values", "column"):
+            if k in ref:
+                raise _fail(where, f"reference.{k}", "not a field of a square wave (kind = 'steps', 'file' or 'values')")
+        if "amplitude" in ref:
+            kw["reference_amplitude"] = _num(ref["amplitude"], "reference.amplitude", where)
+        if "half_period" in ref:
+            kw["half_period"] = _num(ref["half_period"], "reference.half_period", where, 1, integer=True)
+    elif kind == "steps":
+        steps = ref.get("steps")
+        if not (isinstance(steps, list) and steps and all(isinstance(s, list) and len(s) == 2 for s in steps)):
+            raise _fail(where, "reference.steps", f"expected [[k, r], ...] (from sample k on, r), got {steps!r}")
+        ks = [_num(s[0], f"reference.steps[{i}][0]", where, 0, integer=True) for i, s in enumerate(steps)]
+        if ks[0] != 0 or ks != sorted(set(ks)):
+            raise _fail(where, "reference.steps", f"expected increasing sample indices starting at 0, got {ks}")
+        rs = [_num(s[1], f"reference.steps[{i}][1]", where) for i, s in enumerate(steps)]
+        n = kw["n_samples"]
+        kw["reference"] = tuple(rs[max(i for i, k0 in enumerate(ks) if k0 <= k)] for k in range(n))
+    elif kind == "file":
+        if "file" not in ref:
+            raise _fail(where, "reference.file", "missing (kind = 'file' needs a CSV)")
+        kw["reference"] = _read_column(base / ref["file"], ref.get("column", "r"), where, "reference.file")
+    elif kind == "values":
+        kw["reference"] = _vec(ref.get("values"), "reference.values", where)
+    else:
+        raise _fail(where, "reference.kind", f"expected 'square', 'steps', 'file' or 'values', got {kind!r}")
+
+    ctl = _table(d, "controller", where, _TABLES["controller"])
+    ckind = ctl.get("kind", "adaptive")
+    if ckind not in CONTROLLER_KINDS:
+        raise _fail(where, "controller.kind", f"expected one of {', '.join(CONTROLLER_KINDS)}, got {ckind!r}")
+    kw["controller"] = ckind
+    kw["model"] = ctl.get("model", 1)
+    if kw["model"] not in (1, 2) or isinstance(kw["model"], bool):
+        raise _fail(where, "controller.model", f"expected 1 (no delay) or 2 (fractional dead-time), got {kw['model']!r}")
+    own = {"adaptive": {"kind", "model", "order", "poles", "observer", "forgetting_factor", "p0", "initial_guess",
+                        "initial_pole", "u_limits"},
+           "rst": {"kind", "model", "R", "S", "T", "u_limits"},
+           "pid": {"kind", "model", "kp", "ki", "kd", "tf", "u_limits"}}[ckind]
+    stray = sorted(set(ctl) - own)
+    if stray:
+        raise _fail(where, f"controller.{stray[0]}", f"not a field of a {ckind!r} controller; it takes {', '.join(sorted(own))}")
+    if "order" in ctl:
+        kw["order"] = _num(ctl["order"], "controller.order", where, 1, integer=True)
+    if "poles" in ctl:
+        kw["poles"] = poles_from_spec(ctl["poles"], "controller.poles", where)
+    if "observer" in ctl:
+        kw["observer_poles"] = poles_from_spec(ctl["observer"], "controller.observer", where)
+    if "forgetting_factor" in ctl:
+        kw["lam"] = _num(ctl["forgetting_factor"], "controller.forgetting_factor", where, 0, 1, lo_open=True)
+    if "p0" in ctl:
+        kw["p0"] = _num(ctl["p0"], "controller.p0", where, 0, lo_open=True)
+    if "initial_guess" in ctl:
+        kw["theta0"] = _vec(ctl["initial_guess"], "controller.initial_guess", where)
+    if "initial_pole" in ctl:
+        kw["initial_pole"] = _num(ctl["initial_pole"], "controller.initial_pole", where, -1, 1)
+    if "u_limits" in ctl:
+        lim = _vec(ctl["u_limits"], "controller.u_limits", where, 2)
+        if len(lim) != 2 or not lim[0] < lim[1]:
+            raise _fail(where, "controller.u_limits", f"expected [u_min, u_max] with u_min < u_max, got {list(lim)}")
+        kw["u_limits"] = lim
+    if ckind == "rst":
+        for k in ("R", "S", "T"):
+            if k not in ctl:
+                raise _fail(where, f"controller.{k}", "missing (an rst controller needs R, S and T)")
+        kw["rst"] = tuple(_vec(ctl[k], f"controller.{k}", where) for k in ("R", "S", "T"))
+        if kw["rst"][0][0] != 1.0:
+            raise _fail(where, "controller.R", f"expected R[0] = 1, got {kw['rst'][0][0]!r}")
+    if ckind == "pid":
+        for k in ("kp", "ki", "kd"):
+            if k not in ctl:
+                raise _fail(where, f"controller.{k}", "missing (a pid controller needs kp, ki and kd)")
+        kw["pid"] = tuple(_num(ctl[k], f"controller.{k}", where) for k in ("kp", "ki", "kd")) + (
+            _num(ctl.get("tf", 0.0), "controller.tf", where, 0),)
+
+    dl = _table(d, "delay", where, _TABLES["delay"])
+    prof = dl.get("profile", "file" if any(k in dl for k in ("file", "recording", "values")) else "ref")
+    if prof not in DELAY_PROFILES:
+        raise _fail(where, "delay.profile", f"unknown delay profile {prof!r}; valid profiles: {', '.join(DELAY_PROFILES)}")
+    kw["delay"] = prof
+    if "ref" in dl:
+        kw["ref_delay"] = _num(dl["ref"], "delay.ref", where, 0)
+    if "bound" in dl:
+        if prof != "uniform":
+            raise _fail(where, "delay.bound", f"only the 'uniform' profile takes a bound, not {prof!r}")
+        kw["delay_bound"] = _num(dl["bound"], "delay.bound", where)
+    params = tuple((k, _num(dl[k], f"delay.{k}", where)) for k in ("shape", "scale") if k in dl)
+    if params:
+        if prof != "gam":
+            raise _fail(where, f"delay.{params[0][0]}", f"only the 'gam' profile takes shape and scale, not {prof!r}")
+        kw["delay_params"] = params
+    sources = [k for k in ("file", "recording", "values") if k in dl]
+    if prof == "file":
+        if len(sources) != 1:
+            raise _fail(where, "delay", "the 'file' profile needs exactly one of file, recording or values")
+        if "file" in dl:
+            path = base / dl["file"]
+            try:
+                kw["delay_values"] = read_delay_file(path)
+            except DelayProfileError as exc:
+                raise _fail(where, "delay.file", str(exc)) from None
+            kw["delay_file"] = str(dl["file"])
+        elif "recording" in dl:
+            if applied_delays is None:
+                raise _fail(where, "delay.recording", "reading a recording's delays needs the analysis "
+                            "(jitterloop.services.studies.scenarios.load_scenario)")
+            try:
+                kw["delay_values"] = tuple(float(t) for t in applied_delays(base / dl["recording"], kw.get("loop")))
+            except (OSError, ValueError) as exc:
+                raise _fail(where, "delay.recording", str(exc)) from None
+            kw["delay_file"] = str(dl["recording"])
+        else:
+            kw["delay_values"] = _vec(dl["values"], "delay.values", where)
+            if "source" in dl:
+                kw["delay_file"] = str(dl["source"])
+    elif sources:
+        raise _fail(where, f"delay.{sources[0]}", f"only the 'file' profile takes {sources[0]}, not {prof!r}")
+
+    net = {**shared.get("network", {}), **_table(d, "network", where, _TABLES["network"])}
+    if "bitrate" in net:
+        if net["bitrate"] not in VALID_BITRATES:
+            raise _fail(where, "network.bitrate", f"expected one of {', '.join(map(str, VALID_BITRATES))}, got {net['bitrate']!r}")
+        kw["bitrate"] = int(net["bitrate"])
+    if "bit_error_rate" in net:
+        kw["bit_error_rate"] = _num(net["bit_error_rate"], "network.bit_error_rate", where, 0, 0.5)
+    if "background" in net:
+        bg = net["background"]
+        if not isinstance(bg, list):
+            raise _fail(where, "network.background", f"expected a list of {{message, period, offset, sporadic}}, got {bg!r}")
+        out = []
+        for i, src in enumerate(bg):
+            f = f"network.background[{i}]"
+            if not isinstance(src, dict) or set(src) - {"message", "period", "offset", "sporadic"}:
+                raise _fail(where, f, f"expected a table of message, period, offset, sporadic, got {src!r}")
+            if src.get("message") not in BACKGROUND_IDS:
+                raise _fail(where, f + ".message", f"unknown message {src.get('message')!r}; the DBC's: {', '.join(BACKGROUND_IDS)}")
+            sporadic = src.get("sporadic", False)
+            if not isinstance(sporadic, bool):
+                raise _fail(where, f + ".sporadic", f"expected true or false, got {sporadic!r}")
+            out.append((src["message"], _num(src.get("period"), f + ".period", where, 0, lo_open=True),
+                        _num(src.get("offset", 0.0), f + ".offset", where, 0), sporadic))
+        kw["background"] = tuple(out)
+    loop = d.get("loop", net.get("loop", "l1"))
+    kw["loop"] = loop
+    return Scenario(**kw)
+
+
+def scenario_from_toml(text: str, where: str = "", base=None, applied_delays=None) -> ScenarioFile:
+    """Read a scenario file's text; every problem is a :class:`ScenarioError` naming the field.
+
+    Parameters
+    ----------
+    text : str
+        The TOML.
+    where : str
+        Prefix of the messages (the file's name).
+    base : path-like, optional
+        Folder that relative ``file`` and ``recording`` fields start from.
+    applied_delays : callable, optional
+        ``applied_delays(path, loop) -> delays`` for ``delay.recording``
+        (:func:`jitterloop.services.studies.scenarios.load_scenario` passes the
+        analysis's reader).
+    """
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where or 'scenario'}: not valid TOML ({exc})") from None
+    unknown = sorted(set(d) - set(_TOP))
+    if unknown:
+        raise _fail(where, unknown[0], f"unknown field; valid fields: {', '.join(_TOP)}")
+    base = Path(base) if base is not None else Path(".")
+    name = d.get("name", Path(where).stem if where else "scenario")
+    if "loop" in d:
+        loops_d = d["loop"]
+        if not (isinstance(loops_d, list) and loops_d and all(isinstance(x, dict) for x in loops_d)):
+            raise _fail(where, "loop", "expected [[loop]] tables")
+        stray = [k for k in ("plant", "sampling", "reference", "controller", "delay") if k in d]
+        if stray:
+            raise _fail(where, stray[0], "with [[loop]] tables, every loop holds its own (a top-level one is ambiguous)")
+        shared = {"seed": d.get("seed", 0), "network": _table(d, "network", where, ("bitrate", "bit_error_rate", "background"))}
+        loops = []
+        for i, ld in enumerate(loops_d):
+            w = f"{where}: loop[{i}]" if where else f"loop[{i}]"
+            bad = sorted(set(ld) - set(_LOOP))
+            if bad:
+                raise _fail(w, bad[0], f"unknown field; valid fields: {', '.join(_LOOP)}")
+            if "loop" not in ld:
+                raise _fail(w, "loop", f"missing: each loop needs its ids, one of {', '.join(LOOPS)}")
+            if "network" in ld:
+                raise _fail(w, "network", "the loops share one bus: give [network] once, at the top")
+            loops.append(_loop(ld, w, base, {"name": f"{name}-{i}", **shared}, applied_delays))
+        sf = ScenarioFile(tuple(loops), str(name), where or None)
+        validate_loops(sf.loops, where)
+        return sf
+    sc = _loop(d, where, base, {"name": name}, applied_delays)
+    sf = ScenarioFile((sc,), str(name), where or None)
+    validate_loops(sf.loops, where)
+    return sf
+
+
+def load_scenario_file(path, applied_delays=None) -> ScenarioFile:
+    """Read and validate a scenario file (see :func:`scenario_from_toml`)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{path}: not a text file") from None
+    return scenario_from_toml(text, str(path), path.parent, applied_delays)
+
+
+def _unstable(roots) -> float:
+    return float(np.max(np.abs(roots))) if len(roots) else 0.0
+
+
+def validate(sc: Scenario, where: str = "") -> None:
+    """Check one loop before anything starts; a :class:`ScenarioError` naming the field.
+
+    Checks the plant (strictly proper), its discretisation at ``h`` (finite,
+    not pathological: no two poles alias to one sampled pole, which would
+    lose controllability), the delay profile (its support inside
+    ``[0, h)``), the controller (design poles stable and no more than the
+    structure places, the pole placement solvable for the sampled plant at the
+    reference delay; a fixed controller must stabilise it there) and the
+    reference and network fields.
+    """
+    try:
+        plant = sc.plant_model()
+        p = sc.preset
+    except (PlantError, ValueError) as exc:
+        msg = str(exc)
+        raise (ScenarioError(f"{where}: {msg}" if where else msg) if msg.startswith("sampling.") else
+               _fail(where, "plant", msg)) from None
+    h = sc.period
+    if not (math.isfinite(h) and h > 0):
+        raise _fail(where, "sampling.h", f"expected a sampling period > 0, got {h!r}")
+    if sc.loop not in LOOPS:
+        raise _fail(where, "loop", f"unknown loop {sc.loop!r}; valid: {', '.join(LOOPS)} (each with its CAN ids)")
+    eig = np.linalg.eigvals(plant.A)
+    with np.errstate(over="ignore", invalid="ignore"):
+        zpoles = np.exp(eig * h)
+    if not np.all(np.isfinite(zpoles)) or np.max(np.abs(zpoles)) > 1e12:
+        raise _fail(where, "sampling.h", f"h = {h:g} s: the discretisation exp(A h) overflows (plant poles {np.round(eig, 6).tolist()})")
+    for i in range(eig.size):
+        for j in range(i + 1, eig.size):
+            if abs(eig[i] - eig[j]) > 1e-9 * (1 + abs(eig[i])) and abs(zpoles[i] - zpoles[j]) < 1e-9 * (1 + abs(zpoles[i])):
+                raise _fail(where, "sampling.h", f"h = {h:g} s is a pathological sampling period: plant poles "
+                            f"{eig[i]:.6g} and {eig[j]:.6g} alias to one sampled pole (the sampled plant loses controllability)")
+    try:
+        prof = sc.profile()
+    except (DelayProfileError, ValueError) as exc:
+        raise _fail(where, "delay", str(exc)) from None
+    lo, hi = prof.bounds
+    if lo < 0 or not hi <= h:
+        raise _fail(where, "delay", f"profile {prof.name!r} spans [{lo:g}, {hi:g}] s, beyond its bounds [0, h = {h:g} s] "
+                    "(the sampling-to-actuation delay must stay below one period)")
+    if prof.name == "file" and len(prof.values) < sc.n_samples:
+        raise _fail(where, "delay.values", f"{len(prof.values)} delays for {sc.n_samples} samples")
+    if sc.reference is not None and len(sc.reference) == 0:
+        raise _fail(where, "reference", "expected at least one value")
+    try:
+        cfg = sc.controller_config()
+    except ValueError as exc:
+        msg = str(exc)
+        raise (ScenarioError(f"{where}: {msg}" if where else msg) if msg.startswith("controller.") else
+               _fail(where, "controller", msg)) from None
+    st = cfg.structure
+    if sc.theta0 is not None and len(sc.theta0) != st.size:
+        raise _fail(where, "controller.initial_guess", f"expected {st.size} values {list(st.names)}, got {len(sc.theta0)}")
+    # the sampled plant at the reference delay, as eq. (12): A(q^-1), B(q^-1) with B[0] = 0
+    a, b = delayed_arx_polynomials(discretize(plant, h, p.ref_delay), plant.C)
+    if cfg.fixed is None:
+        for field, poles in (("controller.poles", sc.poles), ("controller.observer", sc.observer_poles)):
+            if poles and any(re >= 0 for re, _ in poles):
+                raise _fail(where, field, f"expected poles in the open left half-plane (Re s < 0), got {[list(x) for x in poles]}")
+        deg = cfg.spec.Acl.size - 1
+        if deg > st.n + st.nb:
+            raise _fail(where, "controller.poles", f"{deg} design and observer poles, more than the {st.n + st.nb} "
+                        f"a model-{sc.model} structure of order {st.n} places")
+        if st.n == plant.order:
+            B = np.zeros(st.nb + 1)
+            m = min(b.size, st.nb + 1)
+            B[:m] = b[:m]
+            B[m - 1] += b[m:].sum()  # model 1 folds the fractional term into the last one
+            try:
+                design(a, B, cfg.spec)
+            except SingularDesign as exc:
+                raise _fail(where, "controller.poles", f"the pole placement has no solution for the sampled plant at "
+                            f"h = {h:g} s ({exc}: A(1 - q^-1) and B share a factor)") from None
+    else:
+        c = cfg.fixed
+        char = np.polyadd(np.convolve(a, c.R), np.convolve(b, c.S))
+        rho = _unstable(np.roots(np.trim_zeros(char, "b"))) if np.any(char) else math.inf
+        if not rho < 1:
+            raise _fail(where, "controller", f"the fixed {sc.controller} controller does not stabilise the sampled plant "
+                        f"at the reference delay (closed-loop pole at |z| = {rho:.4g})")
+    if sc.n_samples < 1:
+        raise _fail(where, "sampling.samples", f"expected >= 1, got {sc.n_samples}")
+
+
+def validate_loops(loops, where: str = "") -> None:
+    """:func:`validate` every loop, then what they share: distinct loops (CAN ids), one bitrate and network."""
+    seen: dict[str, int] = {}
+    for i, sc in enumerate(loops):
+        w = (f"{where}: loop[{i}]" if where else f"loop[{i}]") if len(loops) > 1 else where
+        validate(sc, w)
+        if sc.loop in seen:
+            j = seen[sc.loop]
+            raise _fail(w, "loop", f"{sc.loop!r} is already loop[{j}]'s: both would send on CAN ids "
+                        f"0x{SAMPLE_IDS[sc.loop]:03x} (M1) and 0x{ACTUATION_IDS[sc.loop]:03x} (M2)")
+        seen[sc.loop] = i
+    first = loops[0]
+    for i, sc in enumerate(loops[1:], 1):
+        for f in ("bitrate", "background", "bit_error_rate"):
+            if getattr(sc, f) != getattr(first, f):
+                raise _fail(where, f"loop[{i}].network.{f}", "the loops share one bus: it must be the same for all")
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def _poles_out(poles):
+    return [re if im == 0 else [re, im] for re, im in poles if im >= 0]
+
+
+def _loop_tables(sc: Scenario) -> dict[str, dict]:
+    t: dict[str, dict] = {k: {} for k in ("plant", "sampling", "reference", "controller", "delay", "network")}
+    if sc.custom:
+        t["plant"].update(num=list(sc.num or ()), den=list(sc.den))
+    else:
+        t["plant"]["preset"] = sc.plant
+    if sc.input_delay:
+        t["plant"]["input_delay"] = float(sc.input_delay)
+    if sc.noise_std:
+        t["plant"]["noise_std"] = float(sc.noise_std)
+    if sc.h is not None:
+        t["sampling"]["h"] = float(sc.h)
+    t["sampling"]["samples"] = int(sc.n_samples)
+    if sc.ise_window is not None:
+        t["sampling"]["ise_window"] = [float(x) for x in sc.ise_window]
+    if sc.reference is not None:
+        t["reference"].update(kind="values", values=[float(r) for r in sc.reference])
+    else:
+        t["reference"]["kind"] = "square"
+        if sc.reference_amplitude is not None:
+            t["reference"]["amplitude"] = float(sc.reference_amplitude)
+        if sc.half_period is not None:
+            t["reference"]["half_period"] = int(sc.half_period)
+    c = t["controller"]
+    c.update(kind=sc.controller, model=int(sc.model))
+    if sc.controller == "adaptive":
+        for key, v in (("order", sc.order), ("forgetting_factor", sc.lam), ("p0", sc.p0),
+                       ("initial_pole", sc.initial_pole)):
+            if v is not None:
+                c[key] = v
+        if sc.poles is not None:
+            c["poles"] = _poles_out(sc.poles)
+        if sc.observer_poles is not None:
+            c["observer"] = _poles_out(sc.observer_poles)
+        if sc.theta0 is not None:
+            c["initial_guess"] = [float(v) for v in sc.theta0]
+    elif sc.controller == "rst":
+        c.update(R=list(sc.rst[0]), S=list(sc.rst[1]), T=list(sc.rst[2]))
+    else:
+        c.update(kp=sc.pid[0], ki=sc.pid[1], kd=sc.pid[2], tf=sc.pid[3] if len(sc.pid) > 3 else 0.0)
+    if sc.u_limits is not None:
+        c["u_limits"] = [float(x) for x in sc.u_limits]
+    dl = t["delay"]
+    dl["profile"] = sc.delay
+    if sc.ref_delay is not None:
+        dl["ref"] = float(sc.ref_delay)
+    if sc.delay == "uniform":
+        dl["bound"] = float(sc.delay_bound)
+    for k, v in sc.delay_params:
+        dl[k] = float(v)
+    if sc.delay == "file":  # the delays themselves, so the file runs anywhere
+        dl["values"] = [float(x) for x in sc.profile().values]
+        if sc.delay_file is not None:
+            dl["source"] = sc.delay_file
+    net = t["network"]
+    net["bitrate"] = int(sc.bitrate)
+    if sc.bit_error_rate:
+        net["bit_error_rate"] = float(sc.bit_error_rate)
+    if sc.background:
+        net["background"] = [{"message": m, "period": float(p), "offset": float(o), "sporadic": bool(s)}
+                             for m, p, o, s in sc.background]
+    return t
+
+
+def scenario_toml(loops, name: str | None = None) -> str:
+    """The scenario file of ``loops`` (one Scenario or several on one bus); reads back to equal scenarios.
+
+    Fields the Scenario holds at their defaults are left out, so the file
+    says only what differs from the paper's loop.
+    """
+    loops = (loops,) if isinstance(loops, Scenario) else tuple(loops)
+    name = name or loops[0].plant
+    lines = ["# jitterloop scenario (written by jitterloop; docs/scenarios.md)", f"name = {_toml_value(name)}"]
+    if len(loops) == 1:
+        sc = loops[0]
+        lines.append(f"seed = {int(sc.seed)}")
+        tables = _loop_tables(sc)
+        if sc.loop != "l1":
+            tables["network"]["loop"] = sc.loop
+        for key, tab in tables.items():
+            lines += ["", f"[{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in tab.items()]
+        return "\n".join(lines) + "\n"
+    lines.append(f"seed = {int(loops[0].seed)}")
+    net = _loop_tables(loops[0])["network"]
+    lines += ["", "[network]"] + [f"{k} = {_toml_value(v)}" for k, v in net.items()]
+    for sc in loops:
+        tables = _loop_tables(sc)
+        del tables["network"]
+        lines += ["", "[[loop]]", f"name = {_toml_value(sc.plant)}", f"loop = {_toml_value(sc.loop)}",
+                  f"seed = {int(sc.seed)}"]
+        for key, tab in tables.items():
+            lines += [f"[loop.{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in tab.items()]
+    return "\n".join(lines) + "\n"
