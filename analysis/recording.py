@@ -29,9 +29,10 @@ Keys ``wall_*`` hold wall-clock stamps where the wall runtime adds them.
 
 Metadata keys analysis uses: ``h`` (sampling period, s; required by
 :func:`runlogs`), ``order`` (plant order, to name the parameters; else from
-``plant``, else ``p // 2``), ``plant`` (preset name: ISE windows and the
-continuous ISE), and, for the convergence theory, ``model``, ``delay``,
-``delay_bound``, ``delay_file``.
+``plant``, else ``p // 2``), ``plant_model`` (any plant: ``num``, ``den``,
+``h``, ``ref_delay``, ``ise_window``; recordings older than it name a preset in
+``plant``) for the ISE windows and the continuous ISE, and, for the
+convergence theory, ``model``, ``delay``, ``delay_bound``, ``delay_file``.
 
 Crash safety and truncated files
 --------------------------------
@@ -82,7 +83,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Metadata, Schema
 
 from jitterloop.plant.delays import DelayProfile, delay_profile, profile_from_spec
-from jitterloop.plant.lti import PRESETS, preset
+from jitterloop.plant.lti import PRESETS, LtiPlant, PlantPreset, preset
 
 from jitterloop.analysis.convergence import DEFAULT_ATOL, DEFAULT_RTOL, convergence, theory_params
 from jitterloop.analysis.metrics import RunMetrics, run_metrics
@@ -99,6 +100,8 @@ __all__ = [
     "runlogs",
     "analyze_recording",
     "recorded_profile",
+    "recorded_plant",
+    "applied_delays",
     "METADATA_NAME",
 ]
 
@@ -420,6 +423,8 @@ def runlogs(recording: Recording, nodes=None) -> RunLog:
     if "h" not in md:
         raise RecordingError(f"{recording.path}: metadata has no 'h' (sampling period); keys: {', '.join(md)}")
     order = md.get("order")
+    if order is None and "plant_model" in md:
+        order = len(md["plant_model"]["den"]) - 1
     if order is None and "plant" in md:
         if md["plant"] in PRESETS:
             order = PRESETS[md["plant"]].plant.order
@@ -532,10 +537,68 @@ def recorded_profile(md: dict, h: float, ref: float) -> DelayProfile:
         raise RecordingError(f"metadata delay {name!r}: {exc}") from None
 
 
+def recorded_plant(md: dict, path: str = "recording") -> PlantPreset:
+    """The plant, its period, constant delay and ISE window as a recording's metadata gives them.
+
+    Reads ``plant_model`` (written for every plant, the paper's or a user's);
+    an older recording names a preset in ``plant``. Neither is a
+    :class:`RecordingError`: there is no default plant.
+    """
+    pm = md.get("plant_model")
+    if pm is not None:
+        try:
+            plant = LtiPlant(tuple(pm["num"]), tuple(pm["den"]))
+            return PlantPreset(str(pm.get("name", md.get("plant", "plant"))), plant, float(pm["h"]),
+                               float(pm["ref_delay"]), (float(pm["ise_window"][0]), float(pm["ise_window"][1])))
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise RecordingError(f"{path}: metadata 'plant_model' is not a plant ({exc})") from None
+    if md.get("plant") in PRESETS:
+        return preset(md["plant"])
+    raise RecordingError(f"{path}: metadata has no 'plant_model' and 'plant' is {md.get('plant')!r}, not one of "
+                         f"{', '.join(PRESETS)} (the ISE needs the plant)")
+
+
+def applied_delays(recording, loop: str | None = None) -> tuple[float, ...]:
+    """The sampling-to-actuation delays a recording measured, sample by sample.
+
+    From the actuator's ``applied`` channel, ``t - t_sample`` for ``k = 0, 1,
+    ...``: what a scenario's ``delay.recording`` replays, so that a
+    wall-clock run can be run again on the virtual clock.
+
+    Parameters
+    ----------
+    recording : Recording or path
+    loop : str, optional
+        On a shared bus, the loop whose actuator (``{loop}_actuator``) to read;
+        by default the actuator of a single-loop recording.
+
+    Raises
+    ------
+    RecordingError
+        No ``applied`` record, or a sample missing among them (a lost command
+        has no delay to replay).
+    """
+    if not isinstance(recording, Recording):
+        recording = read_recording(recording)
+    names = {"actuator"} if loop is None else {f"{loop}_actuator", "actuator"}
+    by_k: dict[int, float] = {}
+    for node, rec in recording.records:
+        if rec.get("ch") == "applied" and node in names:
+            by_k.setdefault(int(rec["k"]), float(rec["t"]) - float(rec["t_sample"]))
+    if not by_k:
+        raise RecordingError(f"{recording.path}: no 'applied' records" + (f" of loop {loop!r}" if loop else ""))
+    n = max(by_k) + 1
+    missing = [k for k in range(n) if k not in by_k]
+    if missing:
+        raise RecordingError(f"{recording.path}: the applied delay of {len(missing)} sample(s) is missing "
+                             f"(first k = {missing[0]}): a lost command has no delay to replay")
+    return tuple(by_k[k] for k in range(n))
+
+
 def _theory(md: dict, log: RunLog, warnings: list):
     """Theory per parameter from the metadata, or ``None`` (with a warning why) when it does not say enough."""
     try:
-        p = preset(md["plant"])
+        p = recorded_plant(md)
         model = int(md["model"])
         profile = recorded_profile(md, log.h, p.ref_delay) if model == 2 else None
         th = theory_params(p.plant, log.h, model, profile)
@@ -562,11 +625,9 @@ def analyze_recording(recording, rtol: float = DEFAULT_RTOL, atol: float = DEFAU
     if not isinstance(recording, Recording):
         recording = read_recording(recording)
     md = recording.metadata
-    if md.get("plant") not in PRESETS:
-        raise RecordingError(f"{recording.path}: metadata 'plant' is {md.get('plant')!r}; "
-                             f"expected one of {', '.join(PRESETS)} (the ISE needs the plant)")
+    plant = recorded_plant(md, recording.path)
     log = runlogs(recording)
-    metrics = run_metrics(log, preset(md["plant"]))
+    metrics = run_metrics(log, plant)
     warnings = list(recording.warnings)
     theory = _theory(md, log, warnings)
     has_theory = theory is not None

@@ -139,7 +139,11 @@ def plant_from_tf(num, den=None) -> LtiPlant:
             raise PlantError(f"expected a SISO system, got {num.noutputs}x{num.ninputs}")
         if num.dt not in (0, None):
             raise PlantError(f"expected a continuous-time system, got dt = {num.dt}")
-        return LtiPlant(tuple(num.num[0][0]), tuple(num.den[0][0]))
+        n_, d_ = (np.atleast_1d(np.asarray(c, dtype=float)).ravel() for c in (num.num[0][0], num.den[0][0]))
+        lead = 0  # a conversion's round-off left of the true degree (ss2tf gives -4e-16 s + 2)
+        while lead < n_.size - 1 and abs(n_[lead]) <= 1e-12 * np.abs(n_).max():
+            lead += 1
+        return LtiPlant(tuple(n_[lead:]), tuple(d_))
     return LtiPlant(tuple(np.atleast_1d(num)), tuple(np.atleast_1d(den)))
 
 

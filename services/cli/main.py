@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "analyze": "record",
     "sensitivity": "sensitivity",
     "chaos": "chaos",
+    "scenario": "scenario",
 }
 
 

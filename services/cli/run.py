@@ -10,7 +10,7 @@ from jitterloop.services.cli.common import CliError, default_out, fresh_dir
 from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
 from jitterloop.plant.paper import N_SAMPLES
 
-__all__ = ["register"]
+__all__ = ["register", "scenario_loops"]
 
 
 def _cmd_run(args) -> int:
@@ -25,11 +25,19 @@ def _cmd_run(args) -> int:
 
     if not args.speed > 0:
         raise CliError(f"--speed: expected a number > 0, got {args.speed}")
-    if args.shared_bus:
+    if args.scenario is not None:
+        loops = scenario_loops(args)  # validated: a bad file fails here, before any service starts
+        if len(loops) > 1:
+            return _run_shared_bus(args, loops)
+        scenario = loops[0]
+    elif args.shared_bus:
         return _run_shared_bus(args)
-    scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
-                        delay_file=args.delay_file, bitrate=args.bitrate)
-    scenario.profile()  # a bad delay profile fails here, before any service starts
+    else:
+        scenario = Scenario(args.plant or "first", args.delay or "ref", args.model or 1,
+                            0 if args.seed is None else args.seed,
+                            n_samples=N_SAMPLES if args.samples is None else args.samples,
+                            delay_file=args.delay_file, bitrate=args.bitrate or 500_000)
+        scenario.profile()  # a bad delay profile fails here, before any service starts
     out = fresh_dir(args.out or default_out("run"))
     sim = scenario.n_samples * scenario.period
     if args.clock == "wall":
@@ -48,7 +56,30 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _run_shared_bus(args) -> int:
+def scenario_loops(args) -> tuple:
+    """The loops of ``--scenario FILE``, with ``--delay``, ``--model``, ``--seed``, ``--samples``, ``--bitrate``
+    given on the command line replacing the file's; validated (a :class:`ScenarioError` names the field)."""
+    from dataclasses import replace
+
+    from jitterloop.services.loop.scenario_file import validate_loops
+    from jitterloop.services.studies.scenarios import load_scenario
+
+    if getattr(args, "plant", None) is not None:
+        raise CliError("--plant: the plant comes from --scenario (give one or the other)")
+    sf = load_scenario(args.scenario)
+    over = {k: v for k, v in (("delay", getattr(args, "delay", None)), ("model", getattr(args, "model", None)),
+                              ("seed", getattr(args, "seed", None)), ("n_samples", getattr(args, "samples", None)),
+                              ("bitrate", getattr(args, "bitrate", None)),
+                              ("delay_file", getattr(args, "delay_file", None))) if v is not None}
+    if "delay" in over:  # another profile: the file's profile parameters and delays do not carry over
+        over.update(delay_params=(), delay_values=None)
+    loops = tuple(replace(sc, **over) for sc in sf.loops) if over else sf.loops
+    if over:
+        validate_loops(loops, f"{args.scenario} (with the command line's {', '.join(over)})")
+    return loops
+
+
+def _run_shared_bus(args, loops=None) -> int:
     import json
 
     import numpy as np
@@ -60,22 +91,31 @@ def _run_shared_bus(args) -> int:
     from jitterloop.services.deploy.service import recording_metadata
     from jitterloop.services.studies.shared_bus import DEFAULT_BACKGROUND, run_shared_bus
 
+    from jitterloop.services.loop.scenario import background_sources
+    from jitterloop.services.loop.scenario_file import scenario_toml
+
     if args.clock != "virtual":
-        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall)")
-    loops = [Scenario("first", args.delay, args.model, args.seed, n_samples=args.samples, loop="l1",
-                      bitrate=args.bitrate, delay_file=args.delay_file),
-             Scenario("second", args.delay, args.model, args.seed, n_samples=args.samples, loop="l2",
-                      bitrate=args.bitrate, delay_file=args.delay_file)]
-    for sc in loops:
-        sc.profile()
+        raise CliError("several loops on one bus run in process on the virtual clock (drop --clock wall)")
+    if loops is None:
+        kw = dict(delay=args.delay or "ref", model=args.model or 1, seed=0 if args.seed is None else args.seed,
+                  n_samples=N_SAMPLES if args.samples is None else args.samples, bitrate=args.bitrate or 500_000,
+                  delay_file=args.delay_file)
+        loops = [Scenario("first", loop="l1", **kw), Scenario("second", loop="l2", **kw)]
+        for sc in loops:
+            sc.profile()
+        background, ber, bitrate, seed = DEFAULT_BACKGROUND, 0.0, kw["bitrate"], kw["seed"]
+    else:
+        background, ber = background_sources(loops[0]), loops[0].bit_error_rate
+        bitrate, seed = loops[0].bitrate, loops[0].seed
     out = fresh_dir(args.out or default_out("run"))
     (out / "recordings").mkdir(parents=True)
     meta = recording_metadata(loops[0], 0, "virtual", 1.0)
     meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order,
                                "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
+    meta["scenario_file"] = scenario_toml(loops)
     mcap = out / "recordings" / "shared-bus.mcap"
     with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
-        run = run_shared_bus(loops, DEFAULT_BACKGROUND, bitrate=args.bitrate, seed=args.seed, on_telemetry=writer.add)
+        run = run_shared_bus(loops, background, ber, bitrate=bitrate, seed=seed, on_telemetry=writer.add)
     summary = {"recording": str(mcap), "bus": dict(run.stats), "loops": {}}
     for sc in loops:
         log = run[sc.loop]
@@ -103,14 +143,18 @@ def register(subparsers) -> None:
             "frame-delivery error (p50/p99, wall-clock ms). Writes OUT/recordings/*.mcap|.rrd and OUT/run.json."
         ),
     )
-    p.add_argument("--plant", choices=("first", "second"), default="first", help="plant preset (default first)")
-    p.add_argument("--delay", default="ref", choices=tuple(DELAY_PROFILES), metavar="PROFILE",
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="a scenario file (docs/scenarios.md) or the name of a shipped one (dc-motor, servo...): "
+                        "any plant, controller, delay and network, one loop or several on one bus; the options "
+                        "below, when given, replace the file's")
+    p.add_argument("--plant", choices=("first", "second"), default=None, help="plant preset (default first)")
+    p.add_argument("--delay", default=None, choices=tuple(DELAY_PROFILES), metavar="PROFILE",
                    help="delay profile (default ref): " + profiles_help())
     p.add_argument("--delay-file", default=None, help="CSV with a 'tau' column (seconds) for --delay file")
-    p.add_argument("--model", type=int, choices=(1, 2), default=1, help="1: ignores the delay; 2: fractional dead-time")
-    p.add_argument("--seed", type=int, default=0, help="seed of the delay sequence (default 0)")
-    p.add_argument("--samples", type=int, default=N_SAMPLES, help=f"number of samples (default {N_SAMPLES})")
-    p.add_argument("--bitrate", type=int, default=500_000, help="CAN bitrate: 125000, 250000, 500000 or 1000000")
+    p.add_argument("--model", type=int, choices=(1, 2), default=None, help="1 (default): ignores the delay; 2: fractional dead-time")
+    p.add_argument("--seed", type=int, default=None, help="seed of the delay sequence (default 0)")
+    p.add_argument("--samples", type=int, default=None, help=f"number of samples (default {N_SAMPLES})")
+    p.add_argument("--bitrate", type=int, default=None, help="CAN bitrate: 125000, 250000, 500000 (default) or 1000000")
     p.add_argument("--clock", choices=("virtual", "wall"), default="virtual", help="virtual (default) or wall")
     p.add_argument("--speed", type=float, default=1.0, help="wall clock: simulated seconds per wall second (default 1)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/run-TIMESTAMP)")

@@ -22,6 +22,7 @@ from jitterloop.services.deploy.access_control import configured_checkpoint, con
 from jitterloop.services.nodes.controller import ControllerConfig
 from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
 from jitterloop.services.loop.scenario import LINKS, Scenario
+from jitterloop.services.loop.scenario_file import scenario_toml
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.router import run_router
 from jitterloop.services.deploy.service_config import ServiceConfig
@@ -30,7 +31,7 @@ from jitterloop.services.runtime.zenoh_config import zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, wait_matching
 from jitterloop.protocol.keys import LoopKeys
 
-__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata"]
+__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata", "plant_model_metadata"]
 
 
 def recording_name(run: int, scenario: Scenario) -> str:
@@ -45,7 +46,11 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
     ``model``, ``h`` ...), it holds everything needed to run it again:
     ``scenario`` (:meth:`Scenario.to_dict`), ``delay_profile`` (the
     profile's :meth:`~jitterloop.plant.delays.DelayProfile.spec`, with a
-    file profile's delays) and ``taus``, the injected delay sequence.
+    file profile's delays) and ``taus``, the injected delay sequence;
+    ``plant_model`` (the plant's ``num``/``den``, period, constant delay and
+    ISE window, for any plant) and ``scenario_file``, the run as a scenario
+    file (:func:`~jitterloop.services.loop.scenario_file.scenario_toml`):
+    ``jitterloop run --scenario`` of it runs the recording again.
     """
     profile = scenario.profile()
     return {
@@ -58,7 +63,16 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
         "delay_profile": profile.spec(),
         "taus": [float(t) for t in profile.sequence(scenario.n_samples, scenario.seed)],
         "scenario": scenario.to_dict(),
+        "plant_model": plant_model_metadata(scenario),
+        "scenario_file": scenario_toml(scenario),
     }
+
+
+def plant_model_metadata(scenario: Scenario) -> dict:
+    """What the analysis needs of the plant, whatever it is: ``num``, ``den``, ``h``, ``ref_delay``, ``ise_window``."""
+    p = scenario.preset
+    return {"name": scenario.plant, "num": list(p.plant.num), "den": list(p.plant.den), "h": scenario.period,
+            "ref_delay": p.ref_delay, "ise_window": list(p.ise_window)}
 
 
 class RecorderService:

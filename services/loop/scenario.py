@@ -20,7 +20,7 @@ import numpy as np
 
 from jitterloop.plant.arx import arx_model
 from jitterloop.plant.delays import DelayProfile, FileDelays, delay_profile
-from jitterloop.plant.lti import LtiPlant, PlantPreset, preset
+from jitterloop.plant.lti import LtiPlant, PlantPreset, plant_from_tf, preset
 from jitterloop.protocol.codec import ACTUATION_IDS, SAMPLE_IDS, Codec
 
 from jitterloop.services.nodes.actuator import ActuatorNode
@@ -35,7 +35,7 @@ from jitterloop.services.loop.wiring import Wiring
 from jitterloop.plant.paper import N_SAMPLES as PAPER_N_SAMPLES
 
 __all__ = ["Scenario", "N_SAMPLES", "LINKS", "NODE_NAMES", "BITRATE", "CONTROLLER_KINDS", "background_sources",
-           "bus_config", "build_node", "build_nodes", "build_loop", "paper_scenarios"]
+           "bus_config", "build_node", "build_nodes", "build_loop", "paper_scenarios", "user_scenario"]
 
 #: The paper's run length (:data:`jitterloop.plant.paper.N_SAMPLES`).
 N_SAMPLES = PAPER_N_SAMPLES
@@ -372,6 +372,47 @@ def build_nodes(scenario: Scenario, options: NodeOptions | None = None) -> list:
 def build_loop(scenario: Scenario, options: NodeOptions | None = None) -> Wiring:
     """Wire the five nodes of one scenario."""
     return Wiring(build_nodes(scenario, options), LINKS)
+
+
+def user_scenario(plant, h: float, *, name: str = "plant", poles=None, observer_poles=None, delay: str = "ref",
+                  model: int = 1, **fields_) -> Scenario:
+    """A scenario of any plant: the Python side of a scenario file.
+
+    Parameters
+    ----------
+    plant : LtiPlant, control.TransferFunction, control.StateSpace or (num, den)
+        Continuous, SISO, strictly proper.
+    h : float
+        Sampling period (s).
+    name : str
+        The plant's name in recordings and reports.
+    poles, observer_poles : sequence of complex, optional
+        Design poles in ``s`` (rad/s); conjugates must be listed.
+    delay, model
+        As :class:`Scenario`.
+    **fields_
+        Any other :class:`Scenario` field (``n_samples``, ``controller``, ``pid``...).
+
+    Examples
+    --------
+    >>> import control
+    >>> sc = user_scenario(control.tf([2.0], [1.0, 2.0, 0.0]), 0.1, name="servo",
+    ...                    poles=[-2 + 2j, -2 - 2j], n_samples=50)
+    >>> sc.den, sc.poles
+    ((1.0, 2.0, 0.0), ((-2.0, 2.0), (-2.0, -2.0)))
+    """
+    if isinstance(plant, tuple) and len(plant) == 2:
+        lti = plant_from_tf(*plant)
+    elif isinstance(plant, LtiPlant):
+        lti = plant
+    else:
+        lti = plant_from_tf(plant)
+
+    def pairs(ps):
+        return None if ps is None else tuple((float(complex(p).real), float(complex(p).imag)) for p in ps)
+
+    return Scenario(name, delay, model, h=float(h), num=lti.num, den=lti.den, poles=pairs(poles),
+                    observer_poles=pairs(observer_poles), **fields_)
 
 
 def paper_scenarios(seeds) -> list[Scenario]:

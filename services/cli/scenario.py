@@ -1,0 +1,58 @@
+"""``jitterloop scenario``: check a scenario file, list the shipped ones, take one out of a recording."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from jitterloop.services.cli.common import CliError
+
+__all__ = ["register"]
+
+
+def _cmd_scenario(args) -> int:
+    from jitterloop.services.loop.scenario_file import scenario_toml
+    from jitterloop.services.studies.scenarios import SHIPPED, load_scenario, recording_scenario, shipped
+
+    if args.action == "list":
+        for name in SHIPPED:
+            print(f"{name}\t{shipped(name)}")
+        return 0
+    if args.target is None:
+        raise CliError(f"scenario {args.action}: expected a FILE")
+    if args.action == "check":
+        sf = load_scenario(args.target)
+        for sc in sf.loops:
+            kind = sc.controller if sc.controller != "adaptive" else f"adaptive model {sc.model}"
+            print(f"{sf.name}: loop {sc.loop}: plant {sc.plant} (order {sc.preset.plant.order}), h = {sc.period:g} s, "
+                  f"{sc.n_samples} samples, {kind}, delay {sc.delay}: ok")
+        if args.canonical:
+            sys.stdout.write(scenario_toml(sf.loops, sf.name))
+        return 0
+    text = recording_scenario(args.target)  # extract
+    if args.output is None:
+        sys.stdout.write(text)
+    else:
+        if args.output.exists():
+            raise CliError(f"--output: {args.output} exists (nothing was overwritten)")
+        args.output.write_text(text)
+        print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop scenario``."""
+    p = subparsers.add_parser(
+        "scenario",
+        help="check a scenario file, list the shipped ones, or extract the one a recording carries",
+        description=(
+            "check FILE: read and validate a scenario file (docs/scenarios.md); a bad one is one line naming the "
+            "field, exit status 2. list: the shipped scenario files. extract REC.mcap: the scenario file the "
+            "recording carries; 'jitterloop run --scenario' of it runs the recording again."
+        ),
+    )
+    p.add_argument("action", choices=("check", "list", "extract"))
+    p.add_argument("target", nargs="?", default=None, help="the scenario file (check) or the recording (extract)")
+    p.add_argument("--output", "-o", type=Path, default=None, help="extract: write the file here (default stdout)")
+    p.add_argument("--canonical", action="store_true", help="check: also print the file as jitterloop writes it")
+    p.set_defaults(func=_cmd_scenario)

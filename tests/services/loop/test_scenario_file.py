@@ -1,0 +1,220 @@
+"""Scenario files and user plants: the paper's cells bit for bit, three other plants, every bad field named."""
+
+from dataclasses import replace
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.signal
+
+from jitterloop.analysis.metrics import run_metrics
+from jitterloop.plant.lti import plant_from_ss, plant_from_zpk
+from jitterloop.protocol.codec import quantize
+from jitterloop.services.loop.scenario import Scenario, user_scenario
+from jitterloop.services.loop.scenario_file import ScenarioError, scenario_from_toml, scenario_toml
+from jitterloop.services.nodes.fixed_control import pid_controller
+from jitterloop.services.studies.experiment import run_inproc
+from jitterloop.services.studies.scenarios import SHIPPED, load_scenario, shipped
+
+USER_PLANTS = ("dc-motor", "mass-spring-damper", "servo")
+
+
+@pytest.mark.parametrize("plant", ["first", "second"])
+def test_paper_file_runs_bit_for_bit_like_the_built_in_scenario(plant):
+    sc = load_scenario(shipped(f"paper-{plant}")).scenario
+    assert sc.custom  # the file spells the plant out: a different route to the same numbers
+    for delay in ("ref", "rd75", "rd100", "gam"):
+        for model in (1, 2):
+            a = run_inproc(replace(sc, delay=delay, model=model, seed=3))
+            b = run_inproc(Scenario(plant, delay, model, 3))
+            for name in ("y", "u", "theta", "t_apply"):
+                assert np.array_equal(getattr(a, name), getattr(b, name)), (delay, model, name)
+
+
+def test_plant_forms_agree_with_python_control():
+    A, B, C = [[0.0, 1.0], [-4.0, -0.08]], [[0.0], [1.0]], [[1.0, 0.0]]
+    s = np.array([0.3j, 1.0 + 2.0j, -0.5 + 5.0j, 20.0j])
+
+    def same_response(p, sys):
+        ours = np.polyval(p.num, s) / np.polyval(p.den, s)
+        return np.allclose(ours, sys(s).reshape(-1), rtol=1e-10)
+
+    assert same_response(plant_from_ss(A, B, C), control.ss(A, B, C, 0))
+    A3 = [[-1.0, 2.0, 0.0], [0.5, -3.0, 1.0], [0.0, -1.0, -0.2]]
+    assert same_response(plant_from_ss(A3, [1.0, 0.0, 2.0], [0.0, 1.0, 1.0]),
+                         control.ss(A3, [[1.0], [0.0], [2.0]], [[0.0, 1.0, 1.0]], 0))
+    zpk = ([-3.0], [-1.0, -2.0 + 1j, -2.0 - 1j], 2.0)
+    assert same_response(plant_from_zpk(*zpk), control.zpk(*zpk))
+    # the Python API takes python-control objects and gives the file's scenario
+    tf_sc = user_scenario(control.tf([2.0], [1.0, 2.0, 0.0]), 0.1, name="servo", poles=[-1.4 + 1.42828568570857j,
+                          -1.4 - 1.42828568570857j])
+    ss_sc = user_scenario(control.tf2ss(control.tf([2.0], [1.0, 2.0, 0.0])), 0.1, name="servo")
+    assert tf_sc.den == (1.0, 2.0, 0.0) and np.allclose(ss_sc.den, tf_sc.den) and np.allclose(ss_sc.num, [2.0])
+
+
+@pytest.mark.parametrize("name", USER_PLANTS)
+def test_user_plants_run_in_process_and_track(name):
+    sc = load_scenario(shipped(name)).scenario
+    assert sc.custom and sc.h is not None
+    for model in (1, 2):
+        log = run_inproc(replace(sc, model=model))
+        m = run_metrics(log, sc.preset)
+        assert not m.diverged and np.isfinite(m.ise) and np.isfinite(m.ise_continuous)
+        # the last samples of each half period track the reference
+        assert np.max(np.abs(log.y[-5:] - log.r[-5:])) < 0.02, (model, log.y[-5:], log.r[-5:])
+
+
+def test_every_shipped_file_reads_back_from_its_canonical_form():
+    assert {"paper-first", "paper-second", "shared-bus", *USER_PLANTS} <= set(SHIPPED)
+    for name in SHIPPED:
+        sf = load_scenario(shipped(name))
+        assert scenario_from_toml(scenario_toml(sf.loops, sf.name)).loops == sf.loops, name
+
+
+def _pid_position_form(kp, ki, kd, tf, h, e):
+    """The PID's own difference equations (not R/S/T)."""
+    a = tf / (tf + h)
+    i_part = d_part = 0.0
+    out, e_prev = [], 0.0
+    for ek in e:
+        i_part += ki * h * ek
+        d_part = a * d_part + kd / (tf + h) * (ek - e_prev)
+        out.append(kp * ek + i_part + d_part)
+        e_prev = ek
+    return np.array(out)
+
+
+def test_pid_compiles_to_rst_that_acts_as_the_pid():
+    rng = np.random.default_rng(0)
+    e = rng.normal(size=50)
+    kp, ki, kd, tf, h = 20.0, 40.0, 0.5, 0.05, 0.05
+    c = pid_controller(kp, ki, kd, h, tf)
+    # R u = S e  as a filter (scipy), against the position form
+    u = scipy.signal.lfilter(c.S, c.R, e)
+    assert np.allclose(u, _pid_position_form(kp, ki, kd, tf, h, e), atol=1e-9)
+
+
+def test_fixed_pid_loop_with_input_delay_equals_an_independent_simulation():
+    """DC motor under the shipped PID, 12 ms plant dead time: the whole loop against a scipy-only model.
+
+    The reference model: exact sampling of the plant by a block matrix exponential
+    with the input switching at kh + tau_k + L (tau_k the applied delays the run
+    recorded), the PID's position form, both wire quantisations (1e-6)."""
+    sc = replace(load_scenario(shipped("dc-motor-pid")).scenario, input_delay=0.012, n_samples=120)
+    log = run_inproc(sc)
+    h = sc.period
+    num, den = np.array(sc.num) / sc.den[0], np.array(sc.den) / sc.den[0]
+    A, B, C, _ = scipy.signal.tf2ss(num, den)
+    n = A.shape[0]
+
+    def step(x, u, t):
+        M = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, n + 1))]]) * t)
+        return M[:n, :n] @ x + M[:n, n] * u
+
+    kp, ki, kd, tf = sc.pid
+    a = tf / (tf + h)
+    x, u_old, i_part, d_part, e_prev = np.zeros(n), 0.0, 0.0, 0.0, 0.0
+    ys = []
+    for k in range(sc.n_samples):
+        y = quantize(float((C @ x)[0]))
+        ys.append(y)
+        ek = log.r[k] - y
+        i_part += ki * h * ek
+        d_part = a * d_part + kd / (tf + h) * (ek - e_prev)
+        e_prev = ek
+        u = quantize(float(np.clip(kp * ek + i_part + d_part, *sc.u_limits)))
+        t_switch = log.t_apply[k] - k * h + sc.input_delay
+        x = step(x, u_old, t_switch)
+        x = step(x, u, h - t_switch)
+        u_old = u
+    assert np.max(np.abs(np.array(ys) - log.y)) < 1.5e-6  # one wire quantum, where a rounding tie falls apart
+
+
+BASE = """
+name = "bad"
+[plant]
+num = [1.0]
+den = [1.0, 1.0]
+[sampling]
+h = 0.1
+samples = 20
+[controller]
+poles = [-2.0]
+"""
+
+
+def _edit(section, text, base=BASE):
+    """``base`` with ``text`` appended to table ``section`` (replacing keys it repeats)."""
+    lines = base.strip().splitlines()
+    keys = {ln.split("=")[0].strip() for ln in text.strip().splitlines() if "=" in ln}
+    out, cur = [], None
+    for ln in lines:
+        if ln.startswith("["):
+            cur = ln.strip("[]")
+        elif cur == section and ln.split("=")[0].strip() in keys:
+            continue
+        out.append(ln)
+        if ln == f"[{section}]":
+            out.append(text.strip())
+    if f"[{section}]" not in lines:
+        out += [f"[{section}]", text.strip()]
+    return "\n".join(out) + "\n"
+
+
+BAD = [
+    ("improper plant", _edit("plant", "num = [1.0, 0.0, 1.0]"), "plant.num"),
+    ("biproper plant", _edit("plant", "num = [1.0, 2.0]"), "plant.num"),
+    ("zpk improper", BASE.replace("num = [1.0]\nden = [1.0, 1.0]", "zeros = [-1.0]\npoles = [-2.0]\ngain = 1.0"), "plant.zeros"),
+    ("two plant forms", _edit("plant", "poles = [-1.0]\ngain = 1.0"), "plant"),
+    ("overflowing discretisation", _edit("sampling", "h = 100.0", _edit("plant", "den = [1.0, -10.0]")), "sampling.h"),
+    ("pathological sampling", _edit("sampling", f"h = {float(np.pi / np.sqrt(4 - 0.0016))!r}",
+                                    _edit("plant", "den = [1.0, 0.08, 4.0]")), "sampling.h"),
+    ("delay file beyond h", _edit("delay", "values = [0.05, 0.2]"), "delay"),
+    ("uniform bound beyond 1", _edit("delay", 'profile = "uniform"\nbound = 1.5'), "delay"),
+    ("gam parameter on rd75", _edit("delay", 'profile = "rd75"\nshape = 2.0'), "delay.shape"),
+    ("unknown profile", _edit("delay", 'profile = "poisson"'), "delay.profile"),
+    ("no pole placement (zero at s = 0)", _edit("plant", "num = [1.0, 0.0]\nden = [1.0, 3.0, 2.0]",
+                                              _edit("controller", "poles = [-2.0, -3.0]")), "controller.poles"),
+    ("too many poles", _edit("controller", "poles = [-2.0, -3.0, -4.0]"), "controller.poles"),
+    ("unstable design pole", _edit("controller", "poles = [0.5]"), "controller.poles"),
+    ("no poles for a user plant", BASE.replace("poles = [-2.0]", "model = 1"), "controller.poles"),
+    ("pid that destabilises", _edit("controller", 'kind = "pid"\nkp = -50.0\nki = 0.0\nkd = 0.0', BASE.replace("poles = [-2.0]\n", "")),
+     "controller"),
+    ("pid field on adaptive", _edit("controller", "kp = 1.0"), "controller.kp"),
+    ("unknown field", _edit("sampling", "period = 0.1"), "sampling.period"),
+    ("h missing", BASE.replace("h = 0.1\n", ""), "sampling.h"),
+    ("forgetting factor", _edit("controller", "forgetting_factor = 1.5"), "controller.forgetting_factor"),
+    ("bitrate", _edit("network", "bitrate = 333"), "network.bitrate"),
+    ("background message", _edit("network", 'background = [{message = "BG_Nope", period = 0.01}]'),
+     "network.background[0].message"),
+]
+
+TWO_LOOPS = """
+name = "two"
+[[loop]]
+loop = "l1"
+[loop.plant]
+preset = "first"
+[[loop]]
+loop = "l1"
+[loop.plant]
+preset = "second"
+"""
+
+
+@pytest.mark.parametrize("what,text,field", BAD + [("two loops, same CAN ids", TWO_LOOPS, "loop[1]: loop")],
+                         ids=[b[0] for b in BAD] + ["same CAN ids"])
+def test_bad_scenarios_are_one_line_naming_the_field(what, text, field):
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_toml(text, "bad.toml")
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith("bad.toml: ") and f" {field}: " in msg or f": {field}: " in msg, msg
+
+
+def test_the_base_of_the_bad_scenarios_is_good():
+    sf = scenario_from_toml(BASE, "good.toml")
+    assert sf.loops[0].den == (1.0, 1.0)
+    assert scenario_from_toml(TWO_LOOPS.replace('loop = "l1"\n[loop.plant]\npreset = "second"',
+                                                'loop = "l2"\n[loop.plant]\npreset = "second"')).loops[1].loop == "l2"
