@@ -38,6 +38,7 @@ COMMANDS: dict[str, str] = {
     "sensitivity": "sensitivity",
     "chaos": "chaos",
     "scenario": "scenario",
+    "cost": "cost",
 }
 
 

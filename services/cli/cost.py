@@ -1,0 +1,46 @@
+"""``jitterloop cost --scenario FILE``: the jump-linear expected cost of a scenario's frozen controller."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from jitterloop.services.cli.common import CliError
+
+__all__ = ["register"]
+
+
+def _cmd_cost(args) -> int:
+    from jitterloop.services.cli.run import scenario_loops
+    from jitterloop.services.studies.cost import scenario_cost
+
+    if args.noise is not None and not args.noise > 0:
+        raise CliError(f"--noise: expected a standard deviation > 0, got {args.noise}")
+    results = [scenario_cost(sc, args.noise) for sc in scenario_loops(args)]
+    if args.json:
+        print(json.dumps([r.to_json() for r in results], indent=1))
+    else:
+        print("\n\n".join(r.summary() for r in results))
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``jitterloop cost``."""
+    p = subparsers.add_parser(
+        "cost",
+        help="expected cost of a scenario's loop with its controller frozen (jump-linear analysis, as Jitterbug)",
+        description=(
+            "Freeze the scenario's controller (a fixed R/S/T or PID as given; the adaptive one at the design for "
+            "its theoretical estimate) and compute, for i.i.d. delays from the scenario's profile, mean-square "
+            "stability (spectral radius of E[M (x) M]) and the stationary expected costs under white measurement "
+            "noise: E[y(kh)^2], E[y_m^2], the continuous (1/h) E[int y^2 dt] and E[u^2] "
+            "(Lincoln and Cervin, Jitterbug, CDC 2002)."
+        ),
+    )
+    p.add_argument("--scenario", type=Path, required=True, metavar="FILE", help="scenario file (or a shipped name)")
+    p.add_argument("--delay", default=None, help="replace the file's delay profile")
+    p.add_argument("--model", type=int, choices=(1, 2), default=None, help="replace the file's model")
+    p.add_argument("--noise", type=float, default=None,
+                   help="measurement noise std (default: the scenario's, or 1: costs per unit variance)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_cost)

@@ -1,0 +1,71 @@
+"""``--scenario`` on the command line: bad files stop before anything starts; a recording runs again from its file."""
+
+import numpy as np
+import pytest
+
+from jitterloop.analysis.recording import applied_delays, read_recording, runlogs
+from jitterloop.services.cli.main import main
+from jitterloop.services.studies.scenarios import load_scenario, recording_scenario
+
+IMPROPER = """
+name = "bad"
+[plant]
+num = [1.0, 0.0, 1.0]
+den = [1.0, 1.0]
+[sampling]
+h = 0.1
+"""
+
+
+@pytest.mark.parametrize("command", ["run", "cost", "sweep", "analyze", "report"])
+def test_a_bad_scenario_is_one_line_exit_2_and_nothing_starts(tmp_path, capsys, command):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(IMPROPER)
+    out = tmp_path / "out"
+    argv = {"run": ["run", "--scenario", str(bad), "--out", str(out)],
+            "cost": ["cost", "--scenario", str(bad)],
+            "sweep": ["sweep", "--scenario", str(bad), "--out", str(out)],
+            "analyze": ["analyze", "--scenario", str(bad), str(tmp_path / "none.mcap")],
+            "report": ["report", "--scenario", str(bad), str(tmp_path)]}[command]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "plant.num" in err and "bad.toml" in err, err
+    assert not out.exists()
+
+
+def test_scenario_check_names_the_field(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(IMPROPER.replace("h = 0.1", "h = 0.1\nperiod = 2"))
+    assert main(["scenario", "check", str(bad)]) == 2
+    assert "sampling.period" in capsys.readouterr().err
+    assert main(["scenario", "check", "mass-spring-damper"]) == 0
+
+
+def test_a_recording_runs_again_from_the_scenario_file_it_carries(tmp_path, capsys):
+    """Zenoh services on the virtual clock: run a user plant, extract its file, run that: every signal equal.
+    Then replay the first run's measured delays (delay.recording) in process: the same delays come out."""
+    first, again = tmp_path / "a", tmp_path / "b"
+    assert main(["run", "--scenario", "servo", "--samples", "60", "--delay", "rd75", "--seed", "4",
+                 "--out", str(first)]) == 0
+    rec = next((first / "recordings").glob("*.mcap"))
+    extracted = tmp_path / "extracted.toml"
+    assert main(["scenario", "extract", str(rec), "-o", str(extracted)]) == 0
+    sc = load_scenario(extracted).scenario
+    assert (sc.plant, sc.delay, sc.seed, sc.n_samples) == ("servo", "rd75", 4, 60)
+    assert main(["run", "--scenario", str(extracted), "--out", str(again)]) == 0
+    rec2 = next((again / "recordings").glob("*.mcap"))
+    a, b = runlogs(read_recording(rec)), runlogs(read_recording(rec2))
+    for name in ("y", "u", "theta", "t", "t_apply"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert recording_scenario(rec) == recording_scenario(rec2)
+
+    # the measured delays as the delay profile of a new scenario
+    replay = tmp_path / "replay.toml"
+    replay.write_text(extracted.read_text().replace('profile = "rd75"', f'recording = "{rec}"'))
+    from jitterloop.services.studies.experiment import run_inproc
+
+    sc_r = load_scenario(replay).scenario
+    assert sc_r.delay == "file" and len(sc_r.delay_values) == 60
+    log = run_inproc(sc_r)
+    assert np.allclose(log.t_apply - log.t, applied_delays(rec), atol=1e-12)
+    assert np.array_equal(log.y, a.y)
