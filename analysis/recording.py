@@ -595,10 +595,10 @@ def applied_delays(recording, loop: str | None = None) -> tuple[float, ...]:
     return tuple(by_k[k] for k in range(n))
 
 
-def _theory(md: dict, log: RunLog, warnings: list):
+def _theory(md: dict, log: RunLog, warnings: list, plant: PlantPreset | None = None):
     """Theory per parameter from the metadata, or ``None`` (with a warning why) when it does not say enough."""
     try:
-        p = recorded_plant(md)
+        p = recorded_plant(md) if plant is None else plant
         model = int(md["model"])
         profile = recorded_profile(md, log.h, p.ref_delay) if model == 2 else None
         th = theory_params(p.plant, log.h, model, profile)
@@ -610,7 +610,8 @@ def _theory(md: dict, log: RunLog, warnings: list):
     return th if set(log.names) <= set(th) else None
 
 
-def analyze_recording(recording, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL) -> RecordingAnalysis:
+def analyze_recording(recording, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+                      plant: PlantPreset | None = None) -> RecordingAnalysis:
     """ISE, final parameters and their convergence for one recording.
 
     Parameters
@@ -619,17 +620,22 @@ def analyze_recording(recording, rtol: float = DEFAULT_RTOL, atol: float = DEFAU
     rtol, atol : float
         Convergence band ``atol + rtol |final|`` (default 5 % and 0.005).
 
-    Needs metadata ``h`` and ``plant``; ``model`` and ``delay`` (and
-    ``delay_bound``, ``delay_file``) for the theory column.
+    plant : PlantPreset, optional
+        The plant, its period, constant delay and ISE window (``analyze
+        --scenario``); default: the recording's own (:func:`recorded_plant`).
+
+    Needs metadata ``h`` and ``plant_model`` (or a preset ``plant``) unless
+    ``plant`` is given; ``model`` and ``delay`` (and ``delay_bound``,
+    ``delay_file``) for the theory column.
     """
     if not isinstance(recording, Recording):
         recording = read_recording(recording)
     md = recording.metadata
-    plant = recorded_plant(md, recording.path)
+    plant = recorded_plant(md, recording.path) if plant is None else plant
     log = runlogs(recording)
     metrics = run_metrics(log, plant)
     warnings = list(recording.warnings)
-    theory = _theory(md, log, warnings)
+    theory = _theory(md, log, warnings, plant)
     has_theory = theory is not None
     if theory is None:
         theory = log.params()

@@ -103,10 +103,18 @@ def analyze_text(result) -> str:
 
 
 def _cmd_analyze(args) -> int:
+    plant = None
+    if args.scenario is not None:  # the plant, its period and ISE window from a scenario file, checked first
+        from jitterloop.services.cli.run import scenario_loops
+
+        loops = scenario_loops(args)
+        if len(loops) != 1:
+            raise CliError(f"--scenario: analyze takes a single-loop scenario, {args.scenario} holds {len(loops)}")
+        plant = loops[0].preset
     path = Path(args.recording)
     if not path.is_file():
         raise CliError(f"no recording {path}")
-    result = analyze_recording(path)
+    result = analyze_recording(path, plant=plant)
     for w in result.warnings:
         print(f"jitterloop analyze: warning: {w}", file=sys.stderr)
     if args.json:
@@ -136,4 +144,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("recording", metavar="REC.mcap", help="the .mcap file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="take the plant, its period and ISE window from this scenario file instead of the "
+                        "recording's metadata (a recording made elsewhere, or before recordings carried them)")
     p.set_defaults(func=_cmd_analyze)

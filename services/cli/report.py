@@ -27,6 +27,16 @@ def rerun_row(row: dict) -> RunLog:
 
 def _cmd_report(args) -> int:
     run_dir = Path(args.run_dir)
+    if args.scenario is not None:  # a user loop's recordings, analysed with the file's plant
+        from jitterloop.services.cli.run import scenario_loops
+        from jitterloop.services.studies.scenario_report import write_scenario_report
+
+        loops = scenario_loops(args)
+        if len(loops) != 1:
+            raise CliError(f"--scenario: report takes a single-loop scenario, {args.scenario} holds {len(loops)}")
+        rep = write_scenario_report(run_dir, loops[0])
+        print(f"{rep.markdown}: {rep.n_runs} recordings, {len(rep.figures)} figures")
+        return 0
     if not (run_dir / "report.json").is_file():
         raise CliError(f"{run_dir / 'report.json'} does not exist: run 'jitterloop reproduce --out {run_dir}' first")
     t0 = time.perf_counter()
@@ -55,7 +65,10 @@ def register(subparsers) -> None:
             "step-response and convergence tables. Per-sample data are read from each run's MCAP recording."
         ),
     )
-    p.add_argument("run_dir", type=Path, help="folder holding report.json")
+    p.add_argument("run_dir", type=Path, help="folder holding report.json (with --scenario: recordings)")
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="report the recordings under RUN_DIR as runs of this scenario file: ISE table with its "
+                        "plant and window, a signals figure each, the frozen controller's expected cost")
     p.add_argument("--seed", type=int, default=None, help="seed of figures 3-12 (default: the smallest)")
     p.add_argument("--figures-only", action="store_true",
                    help="load only the figures' seed (the step-response and convergence tables then cover that seed)")

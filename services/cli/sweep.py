@@ -64,7 +64,30 @@ def _csv(kind):
     return parse
 
 
+def _sweep_scenario(args) -> int:
+    from jitterloop.services.cli.run import scenario_loops
+    from jitterloop.services.studies.scenario_sweep import format_scenario_sweep, sweep_scenario, write_scenario_sweep
+
+    loops = scenario_loops(args)  # validated before anything runs
+    if len(loops) != 1:
+        raise CliError(f"--scenario: the sweep takes a single-loop scenario, {args.scenario} holds {len(loops)}")
+    if args.seeds < 1:
+        raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
+    if not args.noise > 0:
+        raise CliError(f"--noise: expected a standard deviation > 0, got {args.noise}")
+    out = fresh_dir(args.out or default_out("sweep"))
+    t0 = time.perf_counter()
+    res = sweep_scenario(loops[0], args.bounds, seeds=args.seeds, noise_std=args.noise, n_mc=args.mc_samples)
+    res["elapsed_s"] = time.perf_counter() - t0
+    js, png = write_scenario_sweep(res, out)
+    print(format_scenario_sweep(res))
+    print(f"\n{len(res['rows'])} points in {res['elapsed_s']:.1f} s; {js}, {png}")
+    return 0
+
+
 def _cmd_sweep(args) -> int:
+    if args.scenario is not None:
+        return _sweep_scenario(args)
     for p in args.plants:
         if p not in ("first", "second"):
             raise CliError(f"--plants: unknown plant {p!r}; valid plants: first, second")
@@ -105,6 +128,13 @@ def register(subparsers) -> None:
             "print the ISE table, write OUT/sweep.json and OUT/sweep.png."
         ),
     )
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="sweep a scenario file's loop over the delay bounds instead of the paper's plants: ISE of its "
+                        "runs, and its frozen controller's jump-linear cost drawn beside the same loop simulated")
+    p.add_argument("--noise", type=float, default=0.05,
+                   help="--scenario: measurement noise std of the frozen-loop cost (default 0.05)")
+    p.add_argument("--mc-samples", type=int, default=1500,
+                   help="--scenario: samples of each simulated frozen-loop point (default 1500)")
     p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
     p.add_argument("--models", type=_csv(int), default=(1, 2), help="comma-separated (default 1,2)")
     p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")

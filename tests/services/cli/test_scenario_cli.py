@@ -35,7 +35,7 @@ def test_a_bad_scenario_is_one_line_exit_2_and_nothing_starts(tmp_path, capsys, 
 
 def test_scenario_check_names_the_field(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    bad.write_text(IMPROPER.replace("h = 0.1", "h = 0.1\nperiod = 2"))
+    bad.write_text(IMPROPER.replace("num = [1.0, 0.0, 1.0]", "num = [1.0]").replace("h = 0.1", "h = 0.1\nperiod = 2"))
     assert main(["scenario", "check", str(bad)]) == 2
     assert "sampling.period" in capsys.readouterr().err
     assert main(["scenario", "check", "mass-spring-damper"]) == 0

@@ -1,0 +1,130 @@
+"""``jitterloop sweep --scenario FILE``: a user loop against the delay bound, simulated and analytic side by side.
+
+For every bound ``b`` the scenario's delay becomes ``uniform`` (``ref + U(0, b h)``)
+and, for each model (adaptive) or for the fixed controller,
+
+* **simulated**: the scenario as written (its reference, its adaptive
+  controller) over ``seeds`` seeds: the sampled ISE over its window, median and
+  range;
+* **analytic against simulated** for the frozen controller
+  (:mod:`jitterloop.services.studies.cost`): the jump-linear ``E[y_m(k)^2]``
+  under white measurement noise ``noise_std`` as a curve, and as points the
+  same quantity measured on the whole loop run in process with that noise,
+  the reference at zero and the controller frozen (``n_mc`` samples after a
+  burn-in of ``burn_in``).
+
+Results are plain dicts (JSON) and one PNG with the two panels.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from jitterloop.analysis.metrics import run_metrics
+
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.studies.cost import frozen_controller, scenario_cost
+from jitterloop.services.studies.experiment import run_inproc
+
+__all__ = ["sweep_scenario", "plot_scenario_sweep", "format_scenario_sweep", "write_scenario_sweep"]
+
+
+def _variants(sc: Scenario):
+    if sc.controller == "adaptive":
+        return [(f"model {m}", replace(sc, model=m)) for m in (1, 2)]
+    return [(sc.controller, sc)]
+
+
+def sweep_scenario(sc: Scenario, bounds, seeds: int = 5, noise_std: float = 0.05, n_mc: int = 1500,
+                   burn_in: int = 200) -> dict:
+    """Simulated ISE and analytic versus simulated frozen-loop cost over the delay bounds (see the module)."""
+    rows = []
+    for label, base in _variants(sc):
+        for b in bounds:
+            v = replace(base, delay="uniform", delay_bound=float(b), delay_params=(), delay_values=None)
+            ises = []
+            for seed in range(seeds):
+                log = run_inproc(replace(v, seed=seed))
+                m = run_metrics(log, v.preset)
+                ises.append(math.inf if m.diverged else float(m.ise))
+            try:
+                c = scenario_cost(v, noise_std)
+                ctrl, _ = frozen_controller(v)
+                analytic, rho = float(c.cost.measured), float(c.cost.spectral_radius)
+            except ValueError:
+                ctrl, analytic, rho = None, math.nan, math.nan
+            simulated = math.nan
+            if ctrl is not None and rho < 1:
+                frozen = replace(v, controller="rst", rst=(tuple(ctrl.R), tuple(ctrl.S), tuple(ctrl.S)), reference=(0.0,),
+                                 noise_std=noise_std, n_samples=burn_in + n_mc, seed=0, poles=None, observer_poles=None)
+                y = run_inproc(frozen).y[burn_in:]
+                simulated = float(np.mean(y**2))
+            fin = [x for x in ises if math.isfinite(x)]
+            rows.append({"variant": label, "bound": float(b), "ise": ises,
+                         "ise_median": statistics.median(ises) if fin else math.inf,
+                         "ise_min": min(ises), "ise_max": max(ises), "diverged": len(ises) - len(fin),
+                         "spectral_radius": rho, "cost_analytic": analytic, "cost_simulated": simulated})
+    return {"plant": sc.plant, "h": sc.period, "seeds": seeds, "noise_std": noise_std, "n_mc": n_mc, "rows": rows}
+
+
+def format_scenario_sweep(res: dict) -> str:
+    """The sweep as a text table."""
+    lines = [f"{res['plant']}: h = {res['h']:g} s, uniform delay ref + U(0, b h); ISE median [min, max] over "
+             f"{res['seeds']} seeds; frozen-loop E[y_m^2] at noise std {res['noise_std']:g}: analytic / simulated",
+             f"{'variant':<10} {'bound':>5}  {'ISE':>26}  {'rho':>7}  {'analytic':>10}  {'simulated':>10}"]
+    for r in res["rows"]:
+        ise = f"{r['ise_median']:.4g} [{r['ise_min']:.4g}, {r['ise_max']:.4g}]"
+        lines.append(f"{r['variant']:<10} {r['bound']:>5.2f}  {ise:>26}  {r['spectral_radius']:>7.4f}  "
+                     f"{r['cost_analytic']:>10.5g}  {r['cost_simulated']:>10.5g}")
+    return "\n".join(lines)
+
+
+def plot_scenario_sweep(res: dict, path) -> Path:
+    """PNG: ISE against the bound (left); analytic curve and simulated points of the frozen loop (right)."""
+    fig = Figure(figsize=(11, 4))
+    ax1, ax2 = fig.subplots(1, 2)
+    variants = list(dict.fromkeys(r["variant"] for r in res["rows"]))
+    colours = ["tab:red", "tab:blue", "tab:green"]
+    for v, col in zip(variants, colours):
+        rs = [r for r in res["rows"] if r["variant"] == v]
+        b = np.array([r["bound"] for r in rs])
+        med = np.array([r["ise_median"] for r in rs])
+        lo = np.array([r["ise_min"] for r in rs])
+        hi = np.array([r["ise_max"] for r in rs])
+        ok = np.isfinite(med)
+        ax1.plot(b[ok], med[ok], "o-", color=col, label=v)
+        band = ok & np.isfinite(hi)
+        ax1.fill_between(b[band], lo[band], hi[band], color=col, alpha=0.2)
+        an = np.array([r["cost_analytic"] for r in rs])
+        sim = np.array([r["cost_simulated"] for r in rs])
+        ax2.plot(b, an, "-", color=col, label=f"{v}: jump-linear")
+        ax2.plot(b, sim, "o", color=col, mfc="none", label=f"{v}: simulated loop")
+    ax1.set_xlabel("delay bound (fraction of h)")
+    ax1.set_ylabel("ISE (sampled)")
+    ax1.set_title(f"{res['plant']}: adaptive runs ({res['seeds']} seeds)")
+    ax2.set_xlabel("delay bound (fraction of h)")
+    ax2.set_ylabel("E[y_m(k)^2]")
+    ax2.set_title(f"frozen controller, noise std {res['noise_std']:g}")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def write_scenario_sweep(res: dict, out: Path) -> tuple[Path, Path]:
+    """``sweep.json`` and ``sweep.png`` under ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    js = out / "sweep.json"
+    js.write_text(json.dumps(res, indent=1, default=lambda o: None))
+    return js, plot_scenario_sweep(res, out / "sweep.png")
+
