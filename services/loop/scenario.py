@@ -150,6 +150,11 @@ class Scenario:
         Background traffic on the bus.
     bit_error_rate : float
         Probability that any one bit on the bus is corrupted.
+    compensation : str, optional
+        ``"buffer"``: the actuator's deadline buffer (Luck and Ray 1990) holds
+        every command to ``t_sample + deadline``, so the delay is constant.
+    deadline : float, optional
+        The buffer's deadline (s; default: the delay profile's upper bound).
     """
 
     plant: str
@@ -186,6 +191,8 @@ class Scenario:
     delay_values: tuple[float, ...] | None = None
     background: tuple[tuple, ...] = ()
     bit_error_rate: float = 0.0
+    compensation: str | None = None
+    deadline: float | None = None
 
     def __post_init__(self) -> None:
         # JSON and TOML bring lists: hold tuples, so that a scenario read back equals the one written
@@ -264,6 +271,16 @@ class Scenario:
             obs = tuple((z.real, z.imag) for z in DESIGN_PRESETS[self.plant]()[1]) if self.plant in DESIGN_PRESETS else ()
         return DesignSpec(_z_poly(self.poles, h), _z_poly(obs or (), h))
 
+    def actuator_deadline(self) -> float | None:
+        """The deadline of the actuator's buffer (``compensation = "buffer"``), or ``None``."""
+        if self.compensation is None:
+            return None
+        if self.compensation != "buffer":
+            raise ValueError(f"controller.compensation: expected 'buffer', got {self.compensation!r}")
+        if self.deadline is not None:
+            return float(self.deadline)
+        return float(self.profile().bounds[1])
+
     def fixed_controller(self) -> Controller | None:
         """The fixed ``R/S/T`` of ``controller = "rst"`` or ``"pid"`` (``None`` when adaptive)."""
         if self.controller == "adaptive":
@@ -340,12 +357,17 @@ def shared_codec() -> Codec:
     return _CODEC[0]
 
 
+def _actuator_options(scenario: Scenario) -> dict:
+    deadline = scenario.actuator_deadline()
+    return {} if deadline is None else {"deadline": deadline}
+
+
 _BUILD = {
     "sensor": lambda sc, o, codec: SensorNode(sc.period, sc.n_samples, sc.loop, codec=codec, secoc=o.secoc),
     "bus": lambda sc, o, codec: CanBusNode(bus_config(sc), codec=codec),
     "controller": lambda sc, o, codec: ControllerNode(sc.controller_config(), sc.loop, codec=codec, secoc=o.secoc),
     "actuator": lambda sc, o, codec: ActuatorNode(sc.loop, codec=codec, secoc=o.secoc, watchdog=o.watchdog,
-                                                  fail_safe=o.fail_safe),
+                                                  fail_safe=o.fail_safe, **_actuator_options(sc)),
     "plant": lambda sc, o, codec: PlantNode(sc.preset.plant, sc.noise_std,
                                             seed=None if sc.noise_std == 0 else sc.seed + 1,
                                             **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),

@@ -64,7 +64,7 @@ _TABLES = {
     "sampling": ("h", "samples", "ise_window"),
     "reference": ("kind", "amplitude", "half_period", "steps", "file", "column", "values"),
     "controller": ("kind", "model", "order", "poles", "observer", "forgetting_factor", "p0", "initial_guess",
-                   "initial_pole", "u_limits", "R", "S", "T", "kp", "ki", "kd", "tf"),
+                   "initial_pole", "u_limits", "R", "S", "T", "kp", "ki", "kd", "tf", "compensation", "deadline"),
     "delay": ("profile", "ref", "bound", "file", "recording", "values", "source", "shape", "scale"),
     "network": ("bitrate", "bit_error_rate", "background", "loop"),
 }
@@ -294,7 +294,7 @@ def _loop(d: dict, where: str, base: Path, shared: dict, applied_delays) -> Scen
     own = {"adaptive": {"kind", "model", "order", "poles", "observer", "forgetting_factor", "p0", "initial_guess",
                         "initial_pole", "u_limits"},
            "rst": {"kind", "model", "R", "S", "T", "u_limits"},
-           "pid": {"kind", "model", "kp", "ki", "kd", "tf", "u_limits"}}[ckind]
+           "pid": {"kind", "model", "kp", "ki", "kd", "tf", "u_limits"}}[ckind] | {"compensation", "deadline"}
     stray = sorted(set(ctl) - own)
     if stray:
         raise _fail(where, f"controller.{stray[0]}", f"not a field of a {ckind!r} controller; it takes {', '.join(sorted(own))}")
@@ -317,6 +317,14 @@ def _loop(d: dict, where: str, base: Path, shared: dict, applied_delays) -> Scen
         if len(lim) != 2 or not lim[0] < lim[1]:
             raise _fail(where, "controller.u_limits", f"expected [u_min, u_max] with u_min < u_max, got {list(lim)}")
         kw["u_limits"] = lim
+    if "compensation" in ctl:
+        if ctl["compensation"] != "buffer":
+            raise _fail(where, "controller.compensation", f"expected 'buffer' (Luck and Ray's deadline buffer), got {ctl['compensation']!r}")
+        kw["compensation"] = "buffer"
+    if "deadline" in ctl:
+        if "compensation" not in ctl:
+            raise _fail(where, "controller.deadline", "a deadline needs compensation = 'buffer'")
+        kw["deadline"] = _num(ctl["deadline"], "controller.deadline", where, 0)
     if ckind == "rst":
         for k in ("R", "S", "T"):
             if k not in ctl:
@@ -513,6 +521,11 @@ def validate(sc: Scenario, where: str = "") -> None:
     if lo < 0 or not hi <= h:
         raise _fail(where, "delay", f"profile {prof.name!r} spans [{lo:g}, {hi:g}] s, beyond its bounds [0, h = {h:g} s] "
                     "(the sampling-to-actuation delay must stay below one period)")
+    if sc.compensation is not None:
+        dl_ = sc.actuator_deadline()
+        if not lo <= dl_ <= h:
+            raise _fail(where, "controller.deadline", f"expected a deadline in [{lo:g}, h = {h:g}] s (a command applied "
+                        f"before it arrives cannot be), got {dl_:g}")
     if prof.name == "file" and len(prof.values) < sc.n_samples:
         raise _fail(where, "delay.values", f"{len(prof.values)} delays for {sc.n_samples} samples")
     if sc.reference is not None and len(sc.reference) == 0:
@@ -637,6 +650,10 @@ def _loop_tables(sc: Scenario) -> dict[str, dict]:
         c.update(kp=sc.pid[0], ki=sc.pid[1], kd=sc.pid[2], tf=sc.pid[3] if len(sc.pid) > 3 else 0.0)
     if sc.u_limits is not None:
         c["u_limits"] = [float(x) for x in sc.u_limits]
+    if sc.compensation is not None:
+        c["compensation"] = sc.compensation
+    if sc.deadline is not None:
+        c["deadline"] = float(sc.deadline)
     dl = t["delay"]
     dl["profile"] = sc.delay
     if sc.ref_delay is not None:

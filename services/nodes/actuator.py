@@ -55,6 +55,10 @@ class ActuatorState:
         True while in fail-safe.
     failsafes : int
         How many times the watchdog tripped.
+    pending : tuple of (due, k, u, t_sample)
+        Commands held by the deadline buffer until ``due``.
+    late : int
+        Commands that arrived after their deadline (applied at once).
     """
 
     k: int = -1
@@ -64,6 +68,8 @@ class ActuatorState:
     t_valid: float | None = None
     failsafe: bool = False
     failsafes: int = 0
+    pending: tuple[tuple[float, int, float, float], ...] = ()
+    late: int = 0
 
 
 class ActuatorNode:
@@ -82,6 +88,12 @@ class ActuatorNode:
         What the watchdog does: hold the last value or apply this one.
     u_limits : tuple of float
         Range of values the actuator applies (default: the wire range).
+    deadline : float, optional
+        The deadline buffer of Luck and Ray (1990): a command of the sample
+        taken at ``t_sample`` is held and applied at ``t_sample + deadline``,
+        so the sampling-to-actuation delay is the constant ``deadline``
+        whatever the network did; a command arriving later is applied at once
+        and counted (``late``). Off: ``None`` (apply on arrival).
     """
 
     kind = "actuator"
@@ -91,7 +103,10 @@ class ActuatorNode:
 
     def __init__(self, loop: str = "l1", name: str = "actuator", codec: Codec | None = None,
                  secoc: SecOC | None = None, watchdog: float | None = None, fail_safe: str | float = FAIL_SAFE_HOLD,
-                 u_limits: tuple[float, float] = (SIGNAL_MIN, SIGNAL_MAX)):
+                 u_limits: tuple[float, float] = (SIGNAL_MIN, SIGNAL_MAX), deadline: float | None = None):
+        if deadline is not None and not (isinstance(deadline, (int, float)) and math.isfinite(deadline) and deadline >= 0):
+            raise ValueError(f"actuator deadline: expected a delay >= 0 s, got {deadline!r}")
+        self.deadline = None if deadline is None else float(deadline)
         self.name = name
         self.loop = loop
         self.codec = codec or Codec()
@@ -117,7 +132,32 @@ class ActuatorNode:
     def on_start(self, now: float) -> Step:
         return Step()
 
+    def _next_wake(self) -> float | None:
+        s = self.state
+        wakes = [due for due, *_ in s.pending[:1]]
+        if self.watchdog is not None and not s.failsafe and s.t_valid is not None:
+            wakes.append(s.t_valid + self.watchdog)
+        return min(wakes) if wakes else None
+
+    def _apply(self, now: float, k: int, u: float, t_sample: float) -> tuple[Send, dict]:
+        self.state = replace(self.state, k=k, u=u)
+        return Send("u", Applied(k, u)), {"ch": "applied", "k": k, "t": now, "t_sample": t_sample, "u": u}
+
     def on_timer(self, now: float) -> Step:
+        sends: list = []
+        tel: list = []
+        while self.state.pending and self.state.pending[0][0] <= now:  # the deadline buffer releases
+            due, k, u, t_sample = self.state.pending[0]
+            self.state = replace(self.state, pending=self.state.pending[1:])
+            send, rec = self._apply(now, k, u, t_sample)
+            sends.append(send)
+            tel.append(rec)
+        step = self._watchdog(now)
+        wake = self._next_wake()
+        return Step(sends=tuple(sends) + step.sends, wake=wake if step.wake is None or wake is None else min(wake, step.wake),
+                    telemetry=tuple(tel) + step.telemetry)
+
+    def _watchdog(self, now: float) -> Step:
         s = self.state
         if self.watchdog is None or s.failsafe or s.t_valid is None:
             return Step()
@@ -165,6 +205,15 @@ class ActuatorNode:
         if not act.apply:
             self.state = replace(s, fv=fv, t_valid=now, failsafe=False)
             return Step(wake=wake, telemetry=tuple(tel))
+        if self.deadline is not None:  # the deadline buffer: apply at t_sample + deadline
+            due = msg.t_sample + self.deadline
+            self.state = replace(s, fv=fv, t_valid=now, failsafe=False)
+            if now < due:
+                self.state = replace(self.state, pending=tuple(sorted(self.state.pending + ((due, msg.k, act.u, msg.t_sample),))))
+                return Step(wake=self._next_wake(), telemetry=tuple(tel))
+            self.state = replace(self.state, late=self.state.late + (now > due))
+            send, rec = self._apply(now, msg.k, act.u, msg.t_sample)
+            return Step(sends=(send,), wake=self._next_wake(), telemetry=tuple(tel) + (rec,))
         self.state = replace(s, k=fv, u=act.u, fv=fv, t_valid=now, failsafe=False)
         tel.append({"ch": "applied", "k": msg.k, "t": now, "t_sample": msg.t_sample, "u": act.u})
         return Step(sends=(Send("u", Applied(msg.k, act.u)),), wake=wake, telemetry=tuple(tel))

@@ -235,7 +235,8 @@ def build_shared_bus(
         nodes += [
             SensorNode(sc.period, sc.n_samples, loop, name=node_name(loop, "sensor"), codec=codec),
             ControllerNode(sc.controller_config(), loop, name=node_name(loop, "controller"), codec=codec),
-            ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec),
+            ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec,
+                         **({} if sc.actuator_deadline() is None else {"deadline": sc.actuator_deadline()})),
             PlantNode(sc.preset.plant, sc.noise_std, seed=None if sc.noise_std == 0 else sc.seed + 1,
                       name=node_name(loop, "plant"),
                       **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),

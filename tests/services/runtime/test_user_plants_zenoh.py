@@ -15,6 +15,7 @@ def test_dc_motor_mass_spring_damper_and_servo_on_zenoh_equal_the_in_process_run
     scenarios = [replace(load_scenario(name).scenario, n_samples=80)
                  for name in ("dc-motor", "mass-spring-damper", "servo", "dc-motor-pid")]
     scenarios[1] = replace(scenarios[1], input_delay=0.02)  # the plant host's dead time too
+    scenarios.append(replace(load_scenario("paper-second").scenario, delay="rd100", compensation="buffer"))
     campaign = run_in_threads(scenarios, prefix="test/userplants")
     for sc, tel in zip(scenarios, campaign.telemetry):
         ref = runlog_from_telemetry(InProcessRuntime(build_loop(sc)).run().telemetry, sc.period, sc.preset.plant.order)
