@@ -333,8 +333,9 @@ def bus_config(scenario: Scenario) -> BusConfig:
     taus = scenario.profile().sequence(scenario.n_samples, scenario.seed)
     loop = scenario.loop
     extra = {}
-    if scenario.background:
+    if scenario.background:  # the traffic stops with the run, so the run ends by itself
         extra["background"] = background_sources(scenario)
+        extra["until"] = scenario.n_samples * scenario.period
     if scenario.bit_error_rate:
         extra["bit_error_rate"] = float(scenario.bit_error_rate)
     return BusConfig(

@@ -95,6 +95,9 @@ class BusConfig:
         Probability that any one bit is corrupted.
     seed : int
         Seeds background sporadic traffic and bit errors.
+    until : float, optional
+        No background frame is released after this time (s), so a run with
+        background traffic ends by itself (default: the traffic never stops).
     """
 
     bitrate: int = 500_000
@@ -104,6 +107,7 @@ class BusConfig:
     background: tuple[BackgroundSource, ...] = ()
     bit_error_rate: float = 0.0
     seed: int = 0
+    until: float | None = None
 
     def __post_init__(self) -> None:
         BitTiming.from_bitrate(self.bitrate)
@@ -177,7 +181,8 @@ class CanBusNode:
             t = after + float(self._rng.exponential(src.period))
         else:
             t = src.offset if first else after + src.period
-        self._push(t, "bg", i)
+        if self.config.until is None or t <= self.config.until:
+            self._push(t, "bg", i)
 
     # -- node callbacks --------------------------------------------------
     def on_start(self, now: float) -> Step:

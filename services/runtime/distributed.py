@@ -23,12 +23,14 @@ import zenoh
 
 from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.scenario import LINKS, NODE_NAMES, Scenario, build_nodes, build_node
+from jitterloop.services.loop.shared import network_of, shared_nodes
 from jitterloop.services.runtime.checkpoint import NodeCheckpoint
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, TelemetryCollector
 from jitterloop.protocol.keys import LoopKeys
 
-__all__ = ["NODE_NAMES", "node_ports", "node_kinds", "make_factory", "scenario_setup", "run_in_threads", "Campaign"]
+__all__ = ["NODE_NAMES", "node_ports", "node_kinds", "make_factory", "scenario_setup", "run_in_threads", "Campaign",
+           "Topology", "single_loop_topology", "shared_topology", "shared_setup", "make_shared_factory"]
 
 def _template_nodes():
     return {n.name: n for n in build_nodes(Scenario("first", "ref", 1))}
@@ -59,6 +61,68 @@ def make_factory(name: str, options: NodeOptions | None = None):
     return factory
 
 
+def shared_setup(loops, clock: str = "virtual", speed: float = 1.0) -> dict:
+    """The setup message of one run of several loops on one bus: every loop's scenario and the clock."""
+    return {"loops": [asdict(sc) for sc in loops], "clock": clock, "speed": speed}
+
+
+def make_shared_factory(name: str):
+    """``factory(setup) -> node`` building node ``name`` (``bus`` or ``lN_role``) of a shared-bus setup."""
+
+    def factory(setup: dict):
+        loops = [Scenario(**d) for d in setup["loops"]]
+        nodes, _ = shared_nodes(loops, network_of(loops))
+        for node in nodes:
+            if node.name == name:
+                return node
+        raise KeyError(f"no node {name!r} on the shared bus")
+
+    return factory
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Which hosts a campaign runs and how each run is described to them.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The hosted nodes.
+    ports, kinds : dict
+        ``name -> (inputs, outputs)`` and ``name -> kind``.
+    links : tuple of str
+    factory : callable
+        ``factory(name) -> (setup -> node)``.
+    setup : callable
+        ``setup(item, clock, speed) -> dict``, an item being one run.
+    duration : callable
+        ``duration(item) -> float``: simulated seconds of a run (wall clock).
+    """
+
+    names: tuple[str, ...]
+    ports: dict
+    kinds: dict
+    links: tuple[str, ...]
+    factory: object
+    setup: object
+    duration: object
+
+
+def single_loop_topology() -> Topology:
+    """The paper's one loop: five hosts; every run item is one Scenario."""
+    return Topology(NODE_NAMES, node_ports(), node_kinds(), LINKS, make_factory, scenario_setup,
+                    lambda sc: sc.n_samples * sc.period + 2 * sc.period)
+
+
+def shared_topology(loops) -> Topology:
+    """Several loops on one bus (:mod:`jitterloop.services.loop.shared`): the bus and four hosts a loop, each
+    its own session; every run item is a tuple of Scenarios on the same loops as ``loops``."""
+    nodes, links = shared_nodes(list(loops), network_of(list(loops)))
+    return Topology(tuple(n.name for n in nodes), {n.name: (tuple(n.inputs), tuple(n.outputs)) for n in nodes},
+                    {n.name: n.kind for n in nodes}, links, make_shared_factory, shared_setup,
+                    lambda ls: max(sc.n_samples * sc.period for sc in ls) + 2 * max(sc.period for sc in ls))
+
+
 @dataclass
 class Campaign:
     """Result of running scenarios distributed: telemetry per run, rounds."""
@@ -69,12 +133,14 @@ class Campaign:
 
 
 def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual", speed: float = 1.0,
-                   port: int | None = None, on_record=None, checkpoint_dir=None) -> Campaign:
+                   port: int | None = None, on_record=None, checkpoint_dir=None,
+                   topology: Topology | None = None) -> Campaign:
     """Run ``scenarios`` on Zenoh, every service in its own session in this process.
 
     Parameters
     ----------
     scenarios : sequence of Scenario
+        One run each; with a :func:`shared_topology`, tuples of Scenarios (the loops of one run).
     prefix : str
         Key prefix of the loop.
     clock : str
@@ -90,7 +156,10 @@ def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual"
     checkpoint_dir : str or Path, optional
         The hosts of the controller and the plant checkpoint their node's
         state there after every step (off: ``None``).
+    topology : Topology, optional
+        The hosts (default :func:`single_loop_topology`).
     """
+    topo = topology or single_loop_topology()
     port = port or free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     keys = LoopKeys(prefix)
@@ -102,8 +171,8 @@ def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual"
         if on_record is not None:
             on_record(run, node, rec)
 
-    ports = node_ports()
-    kinds = node_kinds()
+    ports = topo.ports
+    kinds = topo.kinds
 
     def checkpoint(name):
         if checkpoint_dir is None:
@@ -111,14 +180,14 @@ def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual"
         return lambda setup: NodeCheckpoint.for_node(checkpoint_dir, name, kinds[name], setup)
 
     with zenoh.open(zenoh_config(SessionOptions(listen=(endpoint,)))) as hub:
-        sessions = [zenoh.open(zenoh_config(SessionOptions(connect=(endpoint,)))) for _ in NODE_NAMES]
+        sessions = [zenoh.open(zenoh_config(SessionOptions(connect=(endpoint,)))) for _ in topo.names]
         hosts = []
         errors: list[BaseException] = []
         try:
             collector = TelemetryCollector(hub, keys, sink)
-            coord = Coordinator(hub, keys, kinds, LINKS)
-            for name, sess in zip(NODE_NAMES, sessions):
-                hosts.append(NodeHost(name, sess, keys, LINKS, make_factory(name), ports[name], checkpoint(name)))
+            coord = Coordinator(hub, keys, kinds, topo.links)
+            for name, sess in zip(topo.names, sessions):
+                hosts.append(NodeHost(name, sess, keys, topo.links, topo.factory(name), ports[name], checkpoint(name)))
             for h in hosts:
                 h.wait_ready()
 
@@ -136,11 +205,11 @@ def run_in_threads(scenarios, prefix: str = "jitterloop", clock: str = "virtual"
                 coord.wait_hosts()
                 for run, scenario in enumerate(scenarios):
                     current = []
-                    coord.setup(run, scenario_setup(scenario, clock, speed))
+                    coord.setup(run, topo.setup(scenario, clock, speed))
                     if clock == "virtual":
                         n_tel = coord.run_virtual(run)
                     else:
-                        n_tel = coord.run_wall(run, scenario.n_samples * scenario.period + 2 * scenario.period, speed)
+                        n_tel = coord.run_wall(run, topo.duration(scenario), speed)
                     collector.drain(run, n_tel)
                     result.telemetry.append(current)
                     result.finals.append(coord.finals)

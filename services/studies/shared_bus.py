@@ -53,15 +53,12 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
-from jitterloop.protocol.codec import ACTUATION_IDS, LOOPS, SAMPLE_IDS
-
-from jitterloop.services.nodes.actuator import ActuatorNode
-from jitterloop.services.nodes.bus import BackgroundSource, BusConfig, CanBusNode
-from jitterloop.services.nodes.controller import ControllerNode
-from jitterloop.services.loop.scenario import BITRATE, Scenario, shared_codec
+from jitterloop.services.nodes.bus import BackgroundSource, BusConfig
+from jitterloop.services.loop.scenario import BITRATE, Scenario
+from jitterloop.services.loop.shared import BUS_NAME, Network, SharedBusError, loop_links, node_name, shared_nodes
+from jitterloop.services.loop.shared import checked_loops as _checked
+from jitterloop.services.loop.shared import shared_bus_config as _shared_bus_config
 from jitterloop.services.runtime.inproc import InProcessRuntime
-from jitterloop.services.nodes.plant_host import PlantNode
-from jitterloop.services.nodes.sensor import SensorNode
 from jitterloop.services.loop.wiring import Wiring
 
 __all__ = [
@@ -84,65 +81,6 @@ DEFAULT_BACKGROUND: tuple[BackgroundSource, ...] = (
     BackgroundSource("BG_Sporadic", 0.050, sporadic=True),
 )
 
-#: Name of the one bus node.
-BUS_NAME = "bus"
-
-_ROLES = ("sensor", "controller", "actuator", "plant")
-
-
-class SharedBusError(ValueError):
-    """Scenarios that cannot share one bus (duplicate or unknown loop)."""
-
-
-def node_name(loop: str, role: str) -> str:
-    """Name of a loop's node on the shared bus, e.g. ``node_name("l2", "sensor")``.
-
-    Examples
-    --------
-    >>> node_name("l2", "sensor")
-    'l2_sensor'
-    """
-    return f"{loop}_{role}"
-
-
-def loop_links(loop: str) -> tuple[str, ...]:
-    """The links of one loop around the shared bus (as :data:`jitterloop.services.loop.scenario.LINKS`).
-
-    Examples
-    --------
-    >>> loop_links("l1")[2]
-    'l1_sensor.tx -> bus.tx_l1_sensor'
-    """
-    s, c, a, p = (node_name(loop, role) for role in _ROLES)
-    return (
-        f"{s}.read -> {p}.read",
-        f"{p}.y -> {s}.y",
-        f"{s}.tx -> {BUS_NAME}.tx_{s}",
-        f"{BUS_NAME}.rx_{c} -> {c}.rx",
-        f"{c}.tx -> {BUS_NAME}.tx_{c}",
-        f"{BUS_NAME}.rx_{a} -> {a}.rx",
-        f"{a}.u -> {p}.u",
-    )
-
-
-def _checked(scenarios: Sequence[Scenario]) -> tuple[Scenario, ...]:
-    scenarios = tuple(scenarios)
-    if not scenarios:
-        raise SharedBusError("scenarios: expected at least one scenario, got none")
-    seen: dict[str, int] = {}
-    for i, sc in enumerate(scenarios):
-        if sc.loop not in LOOPS:
-            valid = ", ".join(repr(name) for name in LOOPS)
-            raise SharedBusError(f"scenario {i}: expected loop one of {valid}, got {sc.loop!r}")
-        if sc.loop in seen:
-            raise SharedBusError(
-                f"scenario {i}: loop {sc.loop!r} is already used by scenario {seen[sc.loop]}; "
-                "each loop needs its own frame ids"
-            )
-        seen[sc.loop] = i
-    return scenarios
-
-
 def shared_bus_config(
     scenarios: Sequence[Scenario],
     background: Sequence[BackgroundSource] = DEFAULT_BACKGROUND,
@@ -150,7 +88,19 @@ def shared_bus_config(
     bitrate: int = BITRATE,
     seed: int = 0,
 ) -> BusConfig:
-    """The configuration of the one bus that carries every scenario's loop.
+    """The configuration of the one bus that carries every scenario's loop
+    (:func:`jitterloop.services.loop.shared.shared_bus_config`)."""
+    return _shared_bus_config(scenarios, Network(tuple(background), bit_error_rate, bitrate, seed))
+
+
+def build_shared_bus(
+    scenarios: Sequence[Scenario],
+    background: Sequence[BackgroundSource] = DEFAULT_BACKGROUND,
+    bit_error_rate: float = 0.0,
+    bitrate: int = BITRATE,
+    seed: int = 0,
+) -> Wiring:
+    """Wire one control loop per scenario around one CAN bus.
 
     Parameters
     ----------
@@ -168,52 +118,6 @@ def shared_bus_config(
 
     Returns
     -------
-    BusConfig
-        Senders ``lN_sensor`` and ``lN_controller`` per loop; receivers
-        ``lN_controller`` (that loop's M1 id) and ``lN_actuator`` (its M2 id);
-        each loop's delay sequence injected on its M2 id.
-    """
-    scenarios = _checked(scenarios)
-    senders: list[str] = []
-    receivers: dict[str, tuple[int, ...]] = {}
-    inject: dict[int, tuple[float, ...]] = {}
-    for sc in scenarios:
-        loop = sc.loop
-        senders += [node_name(loop, "sensor"), node_name(loop, "controller")]
-        receivers[node_name(loop, "controller")] = (SAMPLE_IDS[loop],)
-        receivers[node_name(loop, "actuator")] = (ACTUATION_IDS[loop],)
-        taus = sc.profile().sequence(sc.n_samples, sc.seed)
-        inject[ACTUATION_IDS[loop]] = tuple(float(t) for t in taus)
-    return BusConfig(
-        bitrate=bitrate,
-        senders=tuple(senders),
-        receivers=receivers,
-        inject=inject,
-        background=tuple(background),
-        bit_error_rate=bit_error_rate,
-        seed=seed,
-    )
-
-
-def build_shared_bus(
-    scenarios: Sequence[Scenario],
-    background: Sequence[BackgroundSource] = DEFAULT_BACKGROUND,
-    bit_error_rate: float = 0.0,
-    bitrate: int = BITRATE,
-    seed: int = 0,
-) -> Wiring:
-    """Wire one control loop per scenario around one CAN bus.
-
-    Parameters
-    ----------
-    scenarios, background, bit_error_rate, bitrate, seed
-        See :func:`shared_bus_config`.
-    on_telemetry : callable, optional
-        ``on_telemetry(node, record)`` for every record as it is made (e.g. a
-        recording writer's ``add``).
-
-    Returns
-    -------
     Wiring
         Checked wiring of ``bus`` and, per loop ``lN``, the nodes
         ``lN_sensor``, ``lN_controller``, ``lN_actuator`` and ``lN_plant``.
@@ -226,22 +130,7 @@ def build_shared_bus(
     jitterloop.services.loop.wiring.WiringError
         If the wiring fails its checks.
     """
-    config = shared_bus_config(scenarios, background, bit_error_rate, bitrate, seed)
-    codec = shared_codec()
-    nodes: list = [CanBusNode(config, name=BUS_NAME, codec=codec)]
-    links: list[str] = []
-    for sc in _checked(scenarios):
-        loop = sc.loop
-        nodes += [
-            SensorNode(sc.period, sc.n_samples, loop, name=node_name(loop, "sensor"), codec=codec),
-            ControllerNode(sc.controller_config(), loop, name=node_name(loop, "controller"), codec=codec),
-            ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec,
-                         **({} if sc.actuator_deadline() is None else {"deadline": sc.actuator_deadline()})),
-            PlantNode(sc.preset.plant, sc.noise_std, seed=None if sc.noise_std == 0 else sc.seed + 1,
-                      name=node_name(loop, "plant"),
-                      **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),
-        ]
-        links += loop_links(loop)
+    nodes, links = shared_nodes(scenarios, Network(tuple(background), bit_error_rate, bitrate, seed))
     return Wiring(nodes, links)
 
 

@@ -1,0 +1,161 @@
+"""N control loops on one CAN bus: the wiring every runtime hosts.
+
+One loop per :class:`~jitterloop.services.loop.scenario.Scenario` (sensor,
+controller, actuator and plant, named with the loop as a prefix:
+``l1_sensor``, ``l1_controller``...) around a single bus node ``bus``. Each
+loop keeps its frame ids and so its priority (``Scenario.loop``), the bus
+injects each loop's delay profile on that loop's M2, and the network
+(bitrate, background traffic, bit errors, the bus seed) is given once.
+:func:`shared_nodes` builds fresh nodes and links, so the in-process runtime
+(:mod:`jitterloop.services.studies.shared_bus`) and the Zenoh hosts
+(:func:`jitterloop.services.runtime.distributed.run_in_threads` with
+:func:`jitterloop.services.runtime.distributed.shared_topology`) build the
+same loop from the same description (:func:`network_of`).
+
+Examples
+--------
+>>> from jitterloop.services.loop.scenario import Scenario
+>>> nodes, links = shared_nodes([Scenario("first", "ref", 1, loop="l1"), Scenario("second", "ref", 1, loop="l2")])
+>>> [n.name for n in nodes][:3], links[2]
+(['bus', 'l1_sensor', 'l1_controller'], 'l1_sensor.tx -> bus.tx_l1_sensor')
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from jitterloop.protocol.codec import ACTUATION_IDS, LOOPS, SAMPLE_IDS
+
+from jitterloop.services.nodes.actuator import ActuatorNode
+from jitterloop.services.nodes.bus import BackgroundSource, BusConfig, CanBusNode
+from jitterloop.services.nodes.controller import ControllerNode
+from jitterloop.services.nodes.plant_host import PlantNode
+from jitterloop.services.nodes.sensor import SensorNode
+from jitterloop.services.loop.scenario import BITRATE, Scenario, background_sources, shared_codec
+
+__all__ = ["BUS_NAME", "ROLES", "SharedBusError", "Network", "node_name", "loop_links", "checked_loops",
+           "shared_bus_config", "shared_nodes", "network_of"]
+
+#: Name of the one bus node.
+BUS_NAME = "bus"
+
+#: The nodes of each loop besides the bus.
+ROLES = ("sensor", "controller", "actuator", "plant")
+
+
+class SharedBusError(ValueError):
+    """Scenarios that cannot share one bus (duplicate or unknown loop)."""
+
+
+@dataclass(frozen=True)
+class Network:
+    """What the loops share: the bus's bitrate, background traffic, bit errors, seed and end of traffic."""
+
+    background: tuple[BackgroundSource, ...] = ()
+    bit_error_rate: float = 0.0
+    bitrate: int = BITRATE
+    seed: int = 0
+    until: float | None = None
+
+
+def network_of(loops: Sequence[Scenario]) -> Network:
+    """The network a scenario file's loops describe (the first loop's fields; the file checks they agree),
+    its traffic stopping with the longest loop."""
+    first = loops[0]
+    return Network(background_sources(first), float(first.bit_error_rate), int(first.bitrate), int(first.seed),
+                   max(sc.n_samples * sc.period for sc in loops))
+
+
+def node_name(loop: str, role: str) -> str:
+    """Name of a loop's node on the shared bus.
+
+    Examples
+    --------
+    >>> node_name("l2", "sensor")
+    'l2_sensor'
+    """
+    return f"{loop}_{role}"
+
+
+def loop_links(loop: str) -> tuple[str, ...]:
+    """The links of one loop around the shared bus (as :data:`jitterloop.services.loop.scenario.LINKS`).
+
+    Examples
+    --------
+    >>> loop_links("l1")[2]
+    'l1_sensor.tx -> bus.tx_l1_sensor'
+    """
+    s, c, a, p = (node_name(loop, role) for role in ROLES)
+    return (
+        f"{s}.read -> {p}.read",
+        f"{p}.y -> {s}.y",
+        f"{s}.tx -> {BUS_NAME}.tx_{s}",
+        f"{BUS_NAME}.rx_{c} -> {c}.rx",
+        f"{c}.tx -> {BUS_NAME}.tx_{c}",
+        f"{BUS_NAME}.rx_{a} -> {a}.rx",
+        f"{a}.u -> {p}.u",
+    )
+
+
+def checked_loops(scenarios: Sequence[Scenario]) -> tuple[Scenario, ...]:
+    """The scenarios, each on its own known loop (a :class:`SharedBusError` otherwise)."""
+    scenarios = tuple(scenarios)
+    if not scenarios:
+        raise SharedBusError("scenarios: expected at least one scenario, got none")
+    seen: dict[str, int] = {}
+    for i, sc in enumerate(scenarios):
+        if sc.loop not in LOOPS:
+            valid = ", ".join(repr(name) for name in LOOPS)
+            raise SharedBusError(f"scenario {i}: expected loop one of {valid}, got {sc.loop!r}")
+        if sc.loop in seen:
+            raise SharedBusError(
+                f"scenario {i}: loop {sc.loop!r} is already used by scenario {seen[sc.loop]}; "
+                "each loop needs its own frame ids"
+            )
+        seen[sc.loop] = i
+    return scenarios
+
+
+def shared_bus_config(scenarios: Sequence[Scenario], network: Network = Network()) -> BusConfig:
+    """The configuration of the one bus that carries every scenario's loop.
+
+    Senders ``lN_sensor`` and ``lN_controller`` per loop; receivers
+    ``lN_controller`` (that loop's M1 id) and ``lN_actuator`` (its M2 id); each
+    loop's delay sequence injected on its M2 id. Each scenario's own
+    ``bitrate`` is ignored in favour of the network's.
+    """
+    senders: list[str] = []
+    receivers: dict[str, tuple[int, ...]] = {}
+    inject: dict[int, tuple[float, ...]] = {}
+    for sc in checked_loops(scenarios):
+        loop = sc.loop
+        senders += [node_name(loop, "sensor"), node_name(loop, "controller")]
+        receivers[node_name(loop, "controller")] = (SAMPLE_IDS[loop],)
+        receivers[node_name(loop, "actuator")] = (ACTUATION_IDS[loop],)
+        taus = sc.profile().sequence(sc.n_samples, sc.seed)
+        inject[ACTUATION_IDS[loop]] = tuple(float(t) for t in taus)
+    return BusConfig(bitrate=network.bitrate, senders=tuple(senders), receivers=receivers, inject=inject,
+                     background=tuple(network.background), bit_error_rate=network.bit_error_rate, seed=network.seed,
+                     until=network.until)
+
+
+def shared_nodes(scenarios: Sequence[Scenario], network: Network = Network()) -> tuple[list, tuple[str, ...]]:
+    """Fresh nodes (the bus first, then each loop's sensor, controller, actuator, plant) and their links."""
+    codec = shared_codec()
+    nodes: list = [CanBusNode(shared_bus_config(scenarios, network), name=BUS_NAME, codec=codec)]
+    links: list[str] = []
+    for sc in checked_loops(scenarios):
+        loop = sc.loop
+        deadline = sc.actuator_deadline()
+        nodes += [
+            SensorNode(sc.period, sc.n_samples, loop, name=node_name(loop, "sensor"), codec=codec),
+            ControllerNode(sc.controller_config(), loop, name=node_name(loop, "controller"), codec=codec),
+            ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec,
+                         **({} if deadline is None else {"deadline": deadline})),
+            PlantNode(sc.preset.plant, sc.noise_std, seed=None if sc.noise_std == 0 else sc.seed + 1,
+                      name=node_name(loop, "plant"),
+                      **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),
+        ]
+        links += loop_links(loop)
+    return nodes, tuple(links)
