@@ -94,8 +94,8 @@ def _run_shared_bus(args, loops=None) -> int:
     from jitterloop.services.loop.scenario import background_sources
     from jitterloop.services.loop.scenario_file import scenario_toml
 
-    if args.clock != "virtual":
-        raise CliError("several loops on one bus run in process on the virtual clock (drop --clock wall)")
+    if loops is None and args.clock != "virtual":
+        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall, or give --scenario)")
     if loops is None:
         kw = dict(delay=args.delay or "ref", model=args.model or 1, seed=0 if args.seed is None else args.seed,
                   n_samples=N_SAMPLES if args.samples is None else args.samples, bitrate=args.bitrate or 500_000,
@@ -114,9 +114,15 @@ def _run_shared_bus(args, loops=None) -> int:
                                "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
     meta["scenario_file"] = scenario_toml(loops)
     mcap = out / "recordings" / "shared-bus.mcap"
+    meta["transport"] = "inproc" if args.shared_bus and args.scenario is None else "zenoh"
+    meta["clock"], meta["speed"] = args.clock, args.speed
     with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
-        run = run_shared_bus(loops, background, ber, bitrate=bitrate, seed=seed, on_telemetry=writer.add)
-    summary = {"recording": str(mcap), "bus": dict(run.stats), "loops": {}}
+        if meta["transport"] == "inproc":
+            run = run_shared_bus(loops, background, ber, bitrate=bitrate, seed=seed, on_telemetry=writer.add)
+        else:  # every node in its own Zenoh session, one bus proxy for all loops
+            run = _shared_over_zenoh(loops, args, writer)
+    summary = {"recording": str(mcap), "transport": meta["transport"], "clock": args.clock,
+               "bus": dict(run.stats), "loops": {}}
     for sc in loops:
         log = run[sc.loop]
         m = run_metrics(log, sc.preset)
@@ -129,6 +135,26 @@ def _run_shared_bus(args, loops=None) -> int:
     (out / "run.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(summary, indent=1))
     return 0
+
+
+def _shared_over_zenoh(loops, args, writer):
+    """Several loops on one bus on Zenoh (each node its own session, this process): a SharedBusRun."""
+    from types import MappingProxyType
+
+    from jitterloop.analysis.runlog import runlog_from_telemetry
+    from jitterloop.services.runtime.distributed import run_in_threads, shared_topology
+    from jitterloop.services.studies.shared_bus import SharedBusRun
+
+    loops = tuple(loops)
+    campaign = run_in_threads([loops], prefix="jitterloop/run", clock=args.clock, speed=args.speed,
+                              on_record=lambda run, node, rec: writer.add(node, rec), topology=shared_topology(loops))
+    tel = campaign.telemetry[0]
+    logs = {sc.loop: runlog_from_telemetry([(n, r) for n, r in tel if n.startswith(f"{sc.loop}_")], h=sc.period)
+            for sc in loops}
+    bus = tuple(r for n, r in tel if n == "bus")
+    frames = [r for r in bus if r.get("ch") == "bus"]
+    stats = {"delivered": len(frames), "errors": sum(1 for r in bus if r.get("ch") == "bus_error")}
+    return SharedBusRun(MappingProxyType(logs), bus, MappingProxyType(stats), max(sc.n_samples * sc.period for sc in loops))
 
 
 def register(subparsers) -> None:

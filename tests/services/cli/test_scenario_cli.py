@@ -69,3 +69,15 @@ def test_a_recording_runs_again_from_the_scenario_file_it_carries(tmp_path, caps
     log = run_inproc(sc_r)
     assert np.allclose(log.t_apply - log.t, applied_delays(rec), atol=1e-12)
     assert np.array_equal(log.y, a.y)
+
+
+def test_run_of_a_shared_bus_file_hosts_both_loops_on_zenoh(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "sb"
+    assert main(["run", "--scenario", "shared-bus", "--samples", "12", "--out", str(out)]) == 0
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["transport"] == "zenoh" and set(summary["loops"]) == {"l1", "l2"}
+    assert summary["bus"]["delivered"] > 4 * 12  # M1 and M2 of both loops, and the background frames
+    rec = read_recording(next((out / "recordings").glob("*.mcap")))
+    assert "[[loop]]" in rec.metadata["scenario_file"]
