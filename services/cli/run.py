@@ -108,21 +108,28 @@ def _run_shared_bus(args, loops=None) -> int:
         background, ber = background_sources(loops[0]), loops[0].bit_error_rate
         bitrate, seed = loops[0].bitrate, loops[0].seed
     out = fresh_dir(args.out or default_out("run"))
+    if args.scenario is not None:  # Zenoh services, each node its own process
+        mcap, run = _shared_over_zenoh(loops, args, out)
+        return _shared_summary(out, mcap, run, loops, "zenoh", args.clock)
     (out / "recordings").mkdir(parents=True)
     meta = recording_metadata(loops[0], 0, "virtual", 1.0)
     meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order,
                                "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
     meta["scenario_file"] = scenario_toml(loops)
     mcap = out / "recordings" / "shared-bus.mcap"
-    meta["transport"] = "inproc" if args.shared_bus and args.scenario is None else "zenoh"
-    meta["clock"], meta["speed"] = args.clock, args.speed
     with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
-        if meta["transport"] == "inproc":
-            run = run_shared_bus(loops, background, ber, bitrate=bitrate, seed=seed, on_telemetry=writer.add)
-        else:  # every node in its own Zenoh session, one bus proxy for all loops
-            run = _shared_over_zenoh(loops, args, writer)
-    summary = {"recording": str(mcap), "transport": meta["transport"], "clock": args.clock,
-               "bus": dict(run.stats), "loops": {}}
+        run = run_shared_bus(loops, background, ber, bitrate=bitrate, seed=seed, on_telemetry=writer.add)
+    return _shared_summary(out, mcap, run, loops, "inproc", "virtual")
+
+
+def _shared_summary(out, mcap, run, loops, transport, clock) -> int:
+    import json
+
+    import numpy as np
+
+    from jitterloop.analysis.metrics import run_metrics
+
+    summary = {"recording": str(mcap), "transport": transport, "clock": clock, "bus": dict(run.stats), "loops": {}}
     for sc in loops:
         log = run[sc.loop]
         m = run_metrics(log, sc.preset)
@@ -137,24 +144,32 @@ def _run_shared_bus(args, loops=None) -> int:
     return 0
 
 
-def _shared_over_zenoh(loops, args, writer):
-    """Several loops on one bus on Zenoh (each node its own session, this process): a SharedBusRun."""
+def _shared_over_zenoh(loops, args, out):
+    """Several loops on one bus as Zenoh services, one process a node (the bus, four a loop) and the recorder:
+    the recording's path and a SharedBusRun read back from it."""
     from types import MappingProxyType
 
+    from jitterloop.analysis.recording import read_recording
     from jitterloop.analysis.runlog import runlog_from_telemetry
-    from jitterloop.services.runtime.distributed import run_in_threads, shared_topology
+    from jitterloop.services.deploy.launcher import run_stack
+    from jitterloop.services.loop.scenario_file import scenario_toml
     from jitterloop.services.studies.shared_bus import SharedBusRun
 
     loops = tuple(loops)
-    campaign = run_in_threads([loops], prefix="jitterloop/run", clock=args.clock, speed=args.speed,
-                              on_record=lambda run, node, rec: writer.add(node, rec), topology=shared_topology(loops))
-    tel = campaign.telemetry[0]
+    (out / "services").mkdir(parents=True, exist_ok=True)
+    shared_file = out / "services" / "scenario.toml"  # the loops as the hosts build them (options applied)
+    shared_file.write_text(scenario_toml(loops))
+    res = run_stack([(0, loops)], out / "recordings", out / "services", "shared", args.clock, args.speed,
+                    shared_file=shared_file)
+    mcap = Path(res.runs[0][2]["mcap"])
+    tel = read_recording(mcap).records
     logs = {sc.loop: runlog_from_telemetry([(n, r) for n, r in tel if n.startswith(f"{sc.loop}_")], h=sc.period)
             for sc in loops}
     bus = tuple(r for n, r in tel if n == "bus")
     frames = [r for r in bus if r.get("ch") == "bus"]
     stats = {"delivered": len(frames), "errors": sum(1 for r in bus if r.get("ch") == "bus_error")}
-    return SharedBusRun(MappingProxyType(logs), bus, MappingProxyType(stats), max(sc.n_samples * sc.period for sc in loops))
+    return mcap, SharedBusRun(MappingProxyType(logs), bus, MappingProxyType(stats),
+                              max(sc.n_samples * sc.period for sc in loops))
 
 
 def register(subparsers) -> None:

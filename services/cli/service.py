@@ -12,6 +12,11 @@ def _cmd_service(args) -> int:
     from jitterloop.services.deploy.service import run_service
     from jitterloop.services.deploy.service_config import load_service_config
 
+    from jitterloop.services.deploy.service_config import SERVICES, is_service_name
+
+    if not is_service_name(args.name):
+        raise ValueError(f"unknown service {args.name!r}; valid: {', '.join(SERVICES)}, or lN_sensor, lN_controller, "
+                         "lN_actuator, lN_plant for the loops of a shared bus")
     config = load_service_config(args.config)
     return run_service(args.name, config)
 
@@ -29,6 +34,7 @@ def register(subparsers) -> None:
             "coordinator ends the campaign; the coordinator runs the file's [run] scenarios."
         ),
     )
-    p.add_argument("name", choices=SERVICES, help="which service")
+    p.add_argument("name", metavar="NAME", help=f"which service: {', '.join(SERVICES)}, or the node of a loop on a "
+                                               "shared bus (l1_sensor, l2_plant...)")
     p.add_argument("--config", required=True, type=Path, help="service configuration file (TOML)")
     p.set_defaults(func=_cmd_service)

@@ -85,7 +85,12 @@ def acl_config(prefix: str, users) -> dict:
     """The router's ``access_control`` section for a loop under ``prefix``."""
     users = sorted(set(users))
     rules, subjects, policies = [], [], []
-    for (node, port), owner in sorted(PROTECTED_KEYS.items()):
+    protected = dict(PROTECTED_KEYS)
+    for u in users:  # loops on a shared bus: each loop's sensor and controller own their keys
+        role = u.split("_", 1)[-1]
+        if "_" in u and role in ("sensor", "controller"):
+            protected[(u, "tx")] = u
+    for (node, port), owner in sorted(protected.items()):
         others = [u for u in users if u != owner]
         if not others:
             continue

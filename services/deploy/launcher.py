@@ -22,8 +22,8 @@ from pathlib import Path
 import zenoh
 
 from jitterloop.services.deploy.access_control import SecurityConfig, router_cfg, write_credentials
-from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds
-from jitterloop.services.loop.scenario import LINKS
+from jitterloop.services.runtime.distributed import NODE_NAMES, shared_topology, single_loop_topology
+from jitterloop.services.loop.scenario_file import load_scenario_file
 from jitterloop.services.deploy.service import run_campaign
 from jitterloop.services.runtime.zenoh_config import SessionOptions, free_tcp_port, zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator
@@ -35,7 +35,8 @@ __all__ = ["CHILD_SERVICES", "StackResult", "write_service_config", "run_stack",
 CHILD_SERVICES = NODE_NAMES + ("recorder",)
 
 
-def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, credentials: Path | None = None) -> Path:
+def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, credentials: Path | None = None,
+                         scenario_file: Path | None = None) -> Path:
     """The configuration file the child services read.
 
     With ``credentials`` every child logs in to the router under its own name
@@ -48,6 +49,8 @@ def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, cred
     # absolute paths: a relative one in a config file is read relative to the file's own folder
     text = (f'prefix = "{prefix}"\n\n[zenoh]\nmode = "client"\nconnect = ["{endpoint}"]\nlistener = "coordinator"\n\n'
             f'[recorder]\nout = "{Path(out).resolve().as_posix()}"\n')
+    if scenario_file is not None:  # several loops on one bus: every host builds its node from the file
+        text += f'\n[run]\nscenario_file = "{Path(scenario_file).resolve().as_posix()}"\n'
     if credentials is not None:
         text += f'\n[security]\ncredentials = "{Path(credentials).resolve().as_posix()}"\n'
     path.write_text(text)
@@ -81,25 +84,32 @@ def _spawn(name: str, config: Path, log: Path) -> subprocess.Popen:
 
 
 def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtual", speed: float = 1.0,
-              on_run=None) -> StackResult:
-    """Run ``scenarios`` (a list of ``(index, Scenario)``) on one stack of processes."""
+              on_run=None, shared_file: Path | None = None) -> StackResult:
+    """Run ``scenarios`` (a list of ``(index, Scenario)``) on one stack of processes.
+
+    With ``shared_file`` (a scenario file of several loops on one bus) every item
+    is ``(index, loops)`` and the stack starts the bus and four processes a loop."""
     workdir.mkdir(parents=True, exist_ok=True)
     port = free_tcp_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     prefix = f"jitterloop/{tag}"
-    users = write_credentials(workdir / f"users-{tag}.txt", CHILD_SERVICES + ("coordinator",))
-    config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users)
+    topo = single_loop_topology()
+    if shared_file is not None:
+        topo = shared_topology(load_scenario_file(shared_file).loops)
+    children = topo.names + ("recorder",)
+    users = write_credentials(workdir / f"users-{tag}.txt", children + ("coordinator",))
+    config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users, shared_file)
     keys = LoopKeys(prefix)
-    logs = [workdir / f"{tag}-{name}.log" for name in CHILD_SERVICES]
+    logs = [workdir / f"{tag}-{name}.log" for name in children]
     procs: list[subprocess.Popen] = []
     router = SessionOptions(mode="router", listen=(endpoint,),
                             cfg=router_cfg(SecurityConfig(credentials=str(users)), prefix))
     with zenoh.open(zenoh_config(router)) as session:
-        coord = Coordinator(session, keys, node_kinds(), LINKS, observers=("recorder",))
+        coord = Coordinator(session, keys, topo.kinds, topo.links, observers=("recorder",))
         try:
-            procs = [_spawn(name, config, log) for name, log in zip(CHILD_SERVICES, logs)]
+            procs = [_spawn(name, config, log) for name, log in zip(children, logs)]
             def alive():
-                for name, p, log in zip(CHILD_SERVICES, procs, logs):
+                for name, p, log in zip(children, procs, logs):
                     if p.poll() is not None:
                         tail = log.read_text(errors="replace").strip().splitlines()[-3:]
                         raise RuntimeError(f"service {name} exited at start (status {p.returncode}): "
@@ -109,7 +119,7 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
             index = [i for i, _ in scenarios]
             done = run_campaign(coord, keys, [s for _, s in scenarios], clock, speed,
                                 on_run=(lambda run, sc, rec: on_run(index[run], sc, rec)) if on_run else None,
-                                indices=index)
+                                indices=index, topology=topo)
         except BaseException:
             for p in procs:
                 p.kill()
@@ -122,7 +132,7 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
-        failed = [(n, p.returncode) for n, p in zip(CHILD_SERVICES, procs) if p.returncode]
+        failed = [(n, p.returncode) for n, p in zip(children, procs) if p.returncode]
         if failed:
             raise RuntimeError(f"services exited with errors: {failed}; logs in {workdir}")
     return StackResult(list(zip([i for i, _ in scenarios], [s for _, s in scenarios], done)), logs)

@@ -20,8 +20,8 @@ import zenoh
 
 from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory
 from jitterloop.services.nodes.controller import ControllerConfig
-from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
-from jitterloop.services.loop.scenario import LINKS, Scenario
+from jitterloop.services.runtime.distributed import Topology, shared_topology, single_loop_topology
+from jitterloop.services.loop.scenario import Scenario
 from jitterloop.services.loop.scenario_file import scenario_toml
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.router import run_router
@@ -31,7 +31,8 @@ from jitterloop.services.runtime.zenoh_config import zenoh_config
 from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, wait_matching
 from jitterloop.protocol.keys import LoopKeys
 
-__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata", "plant_model_metadata"]
+__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata", "plant_model_metadata",
+           "shared_recording_metadata", "topology_of"]
 
 
 def recording_name(run: int, scenario: Scenario) -> str:
@@ -66,6 +67,21 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
         "plant_model": plant_model_metadata(scenario),
         "scenario_file": scenario_toml(scenario),
     }
+
+
+def shared_recording_metadata(loops, run: int, clock: str, speed: float) -> dict:
+    """The metadata of a recording of several loops on one bus: the first loop's keys, every loop under
+    ``loops`` (its scenario, plant model, delay profile and taus) and the scenario file of them all."""
+    meta = recording_metadata(loops[0], run, clock, speed)
+    meta["loops"] = {sc.loop: {k: v for k, v in recording_metadata(sc, run, clock, speed).items()
+                               if k not in ("scenario_file", "run", "clock", "speed")} for sc in loops}
+    meta["scenario_file"] = scenario_toml(loops)
+    return meta
+
+
+def topology_of(config: ServiceConfig) -> Topology:
+    """The hosts a configuration runs: several loops on one bus (``run.scenario_file`` with ``[[loop]]``) or one."""
+    return shared_topology(config.shared) if config.shared else single_loop_topology()
 
 
 def plant_model_metadata(scenario: Scenario) -> dict:
@@ -111,8 +127,12 @@ class RecorderService:
             mcap, rrd = self.out / f"{name}.mcap", self.out / f"{name}.rrd"
             if not mcap.exists() and not rrd.exists():
                 break
-        scenario = Scenario(**setup["scenario"])
-        meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
+        if "loops" in setup:  # several loops on one bus
+            meta = shared_recording_metadata([Scenario(**d) for d in setup["loops"]], setup["run"],
+                                             setup.get("clock", "virtual"), setup.get("speed", 1.0))
+        else:
+            scenario = Scenario(**setup["scenario"])
+            meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
         return RecordingWriter(mcap, rrd, meta), {"mcap": str(mcap), "rrd": str(rrd)}
 
     def serve(self) -> None:
@@ -185,25 +205,29 @@ class RecorderService:
 
 
 def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, speed: float, on_run=None,
-                 indices=None) -> list[dict]:
+                 indices=None, topology: Topology | None = None) -> list[dict]:
     """Run scenarios on live hosts and a live recorder; returns each run's paths.
 
-    ``indices`` (default ``0, 1, ...``) number the recordings.
+    ``indices`` (default ``0, 1, ...``) number the recordings. With a
+    :func:`~jitterloop.services.runtime.distributed.shared_topology`, every
+    item of ``scenarios`` is a tuple of loops sharing the bus.
     """
+    topo = topology or single_loop_topology()
     done = []
     indices = list(range(len(scenarios))) if indices is None else list(indices)
     # names this campaign in every setup, so a checkpoint (keyed by the setup's digest) of an earlier campaign
     # with the same scenarios is never restored by a fresh node; a restarted host gets the same setup again
     campaign = uuid.uuid4().hex
     for run, scenario in enumerate(scenarios):
-        setup = scenario_setup(scenario, clock, speed)
-        setup["recording"] = recording_name(indices[run], scenario)
+        setup = topo.setup(scenario, clock, speed)
+        setup["recording"] = (recording_name(indices[run], scenario) if isinstance(scenario, Scenario) else
+                              f"run{indices[run]:04d}-shared-" + "-".join(sc.plant for sc in scenario))
         setup["campaign"] = campaign
         coord.setup(run, setup)
         if clock == "virtual":
             n = coord.run_virtual(run)
         else:
-            n = coord.run_wall(run, scenario.n_samples * scenario.period + 2 * scenario.period, speed)
+            n = coord.run_wall(run, topo.duration(scenario), speed)
         coord.flush(run, n)
         rec = coord.wait_recorded(run)
         done.append(rec)
@@ -217,10 +241,14 @@ def run_service(name: str, config: ServiceConfig) -> int:
     if name == "router":
         return run_router(config)
     keys = LoopKeys(config.prefix)
+    topo = topology_of(config)
     with zenoh.open(zenoh_config(config.session_options(name))) as session:
-        if name in NODE_NAMES:
-            host = NodeHost(name, session, keys, LINKS, configured_factory(name, config.security), node_ports()[name],
+        if name in topo.names and not config.shared:
+            host = NodeHost(name, session, keys, topo.links, configured_factory(name, config.security), topo.ports[name],
                             checkpoint=configured_checkpoint(name, config.security))
+        elif name in topo.names:  # a node of several loops on one bus (no SecOC, watchdog or checkpoint here yet)
+            host = NodeHost(name, session, keys, topo.links, topo.factory(name), topo.ports[name])
+        if name in topo.names:
             try:
                 host.wait_ready(timeout=120)
                 host.serve()
@@ -239,11 +267,16 @@ def run_service(name: str, config: ServiceConfig) -> int:
                 rec.close()
             return 0
         if name == "coordinator":
-            coord = Coordinator(session, keys, node_kinds(), LINKS, observers=("recorder",))
+            coord = Coordinator(session, keys, topo.kinds, topo.links, observers=("recorder",))
             try:
                 coord.wait_hosts(timeout=120)
-                paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
-                                     on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
+                if config.shared:
+                    paths = run_campaign(coord, keys, [config.shared], config.clock, config.speed, topology=topo,
+                                         on_run=lambda run, ls, rec: print(f"run {run}: {len(ls)} loops on one bus "
+                                                                           f"-> {rec.get('mcap')}", flush=True))
+                else:
+                    paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
+                                         on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
                 print(f"coordinator: {len(paths)} runs recorded under {config.out}", flush=True)
             finally:
                 coord.exit()

@@ -40,6 +40,7 @@ Environment variables override the file where a container needs it:
 from __future__ import annotations
 
 import math
+import re
 import os
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -54,13 +55,19 @@ from jitterloop.protocol.secoc import load_key
 
 from jitterloop.services.deploy.access_control import SecurityConfig, client_cfg, read_credentials
 from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.loop.scenario_file import load_scenario_file
 from jitterloop.services.runtime.zenoh_config import SessionOptions
 
-__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "SERVICES"]
+__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "SERVICES", "is_service_name"]
 
 #: Every service ``jitterloop service NAME`` can start.
 SERVICES = ("sensor", "bus", "controller", "actuator", "plant", "recorder", "coordinator", "router")
 CLOCKS = ("virtual", "wall")
+
+
+def is_service_name(name: str) -> bool:
+    """A service of :data:`SERVICES`, or a node of a loop on a shared bus (``l1_sensor``, ``l2_plant``...)."""
+    return name in SERVICES or re.fullmatch(r"l\d+_(sensor|controller|actuator|plant)", name) is not None
 
 
 class ConfigError(ValueError):
@@ -80,6 +87,7 @@ class ServiceConfig:
     scenarios: tuple[Scenario, ...] = ()
     out: str = "runs/service"
     security: SecurityConfig = field(default_factory=SecurityConfig)
+    shared: tuple[Scenario, ...] = ()
 
     def session_options(self, service: str) -> SessionOptions:
         """Options for ``service``: the listener listens, the others connect.
@@ -260,6 +268,20 @@ def load_service_config(path, env=None) -> ServiceConfig:
     if not (isinstance(speed, (int, float)) and speed > 0):
         raise _err(path, "run.speed", f"expected a number > 0, got {speed!r}")
     scenarios = tuple(_scenario(path, i, d) for i, d in enumerate(run.get("scenarios", ())))
+    shared: tuple[Scenario, ...] = ()
+    if "scenario_file" in run:  # a scenario file: one loop joins the runs, several share one bus
+        sf_path = Path(run["scenario_file"])
+        sf_path = sf_path if sf_path.is_absolute() else path.parent / sf_path
+        try:
+            loops = load_scenario_file(sf_path).loops
+        except ValueError as exc:
+            raise _err(path, "run.scenario_file", str(exc)) from None
+        if len(loops) == 1:
+            scenarios += loops
+        elif scenarios:
+            raise _err(path, "run.scenario_file", "a file of several loops on one bus runs alone: drop run.scenarios")
+        else:
+            shared = loops
     out = env.get("JITTERLOOP_OUT", raw.get("recorder", {}).get("out", "runs/service"))
     security = _security(path, raw, env)
-    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security)
+    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security, shared)

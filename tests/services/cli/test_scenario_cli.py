@@ -71,13 +71,33 @@ def test_a_recording_runs_again_from_the_scenario_file_it_carries(tmp_path, caps
     assert np.array_equal(log.y, a.y)
 
 
-def test_run_of_a_shared_bus_file_hosts_both_loops_on_zenoh(tmp_path, capsys):
+def test_run_of_a_shared_bus_file_runs_one_process_a_node_and_equals_in_process(tmp_path, capsys):
+    """The bus and four processes a loop (plus the recorder) on the virtual clock: every loop's signals and every
+    bus frame as the in-process run of the same loops gives them."""
     import json
+    from dataclasses import replace
+
+    from jitterloop.services.loop.shared import network_of, shared_nodes
+    from jitterloop.services.loop.wiring import Wiring
+    from jitterloop.services.runtime.inproc import InProcessRuntime
 
     out = tmp_path / "sb"
     assert main(["run", "--scenario", "shared-bus", "--samples", "12", "--out", str(out)]) == 0
     summary = json.loads((out / "run.json").read_text())
     assert summary["transport"] == "zenoh" and set(summary["loops"]) == {"l1", "l2"}
     assert summary["bus"]["delivered"] > 4 * 12  # M1 and M2 of both loops, and the background frames
+    logs = sorted((out / "services").glob("shared-l*_*.log"))
+    assert len(logs) == 8  # one process a loop node
     rec = read_recording(next((out / "recordings").glob("*.mcap")))
-    assert "[[loop]]" in rec.metadata["scenario_file"]
+    assert "[[loop]]" in rec.metadata["scenario_file"] and set(rec.metadata["loops"]) == {"l1", "l2"}
+    loops = [replace(sc, n_samples=12) for sc in load_scenario("shared-bus").loops]
+    rt = InProcessRuntime(Wiring(*shared_nodes(loops, network_of(loops)))).run()
+    for sc in loops:
+        got = runlogs(rec, nodes=[f"{sc.loop}_{r}" for r in ("sensor", "controller", "actuator", "plant")])
+        from jitterloop.analysis.runlog import runlog_from_telemetry
+
+        ref = runlog_from_telemetry([(n, r) for n, r in rt.telemetry if n.startswith(f"{sc.loop}_")], sc.period)
+        for name in ("y", "u", "theta", "t_apply"):
+            assert np.max(np.abs(getattr(got, name) - getattr(ref, name))) <= 1e-9, (sc.loop, name)
+    bus = lambda recs: sorted(repr(sorted(r.items())) for n, r in recs if n == "bus")  # noqa: E731
+    assert len(bus(rec.records)) == len(bus(rt.telemetry))
