@@ -39,6 +39,7 @@ COMMANDS: dict[str, str] = {
     "chaos": "chaos",
     "scenario": "scenario",
     "cost": "cost",
+    "compose": "compose",
 }
 
 
