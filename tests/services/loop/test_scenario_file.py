@@ -218,3 +218,17 @@ def test_the_base_of_the_bad_scenarios_is_good():
     assert sf.loops[0].den == (1.0, 1.0)
     assert scenario_from_toml(TWO_LOOPS.replace('loop = "l1"\n[loop.plant]\npreset = "second"',
                                                 'loop = "l2"\n[loop.plant]\npreset = "second"')).loops[1].loop == "l2"
+
+
+def test_reference_and_delay_files_are_read_relative_to_the_scenario(tmp_path):
+    (tmp_path / "r.csv").write_text("r\n0.5\n-0.5\n1.0\n")
+    (tmp_path / "d.csv").write_text("tau\n" + "\n".join(["0.01", "0.05", "0.09"] * 7) + "\n")
+    f = tmp_path / "s.toml"
+    f.write_text(BASE + '[reference]\nkind = "file"\nfile = "r.csv"\n[delay]\nfile = "d.csv"\n')
+    sc = load_scenario(f).scenario
+    assert sc.reference == (0.5, -0.5, 1.0) and sc.delay == "file" and sc.delay_values[:3] == (0.01, 0.05, 0.09)
+    log = run_inproc(sc)
+    assert log.r.tolist() == [0.5, -0.5] + [1.0] * 18  # the last value held
+    assert np.allclose(log.tau, np.array(sc.delay_values[:20]), atol=1e-12)
+    again = scenario_from_toml(scenario_toml(sc)).scenario  # the file's values travel inline
+    assert again.delay_values == sc.delay_values and again.reference == sc.reference
