@@ -35,6 +35,8 @@ Measured on the development machine, encode 6 to 8 us and decode about
 
 from __future__ import annotations
 
+import copy
+
 import math
 import operator
 import struct
@@ -335,6 +337,54 @@ class Codec:
         self._sample_ids = _describe_ids(self._samples)
         self._actuation_ids = _describe_ids(self._actuations)
 
+    def with_loops(self, loops: Mapping[str, tuple[int, int]]) -> "Codec":
+        """A codec that also knows further loops, each with its own standard ids.
+
+        Parameters
+        ----------
+        loops : mapping
+            ``name -> (M1 id, M2 id)``; every new loop's M1 and M2 have the
+            layout of ``L1_M1_Sample`` and ``L1_M2_Actuation`` (the DBC's), under
+            the given 11-bit ids (the M2 id below the M1 id, as in the DBC,
+            keeps an actuation ahead of its loop's next sample).
+
+        Raises
+        ------
+        ValueError
+            A name the codec knows already with other ids, an id outside 11
+            bits or one another message of the codec uses.
+
+        Examples
+        --------
+        >>> c = Codec().with_loops({"l3": (0x130, 0x128)})
+        >>> c.decode(c.encode_sample("l3", 0.5, 1)).loop, hex(c.actuation_id("l3"))
+        ('l3', '0x128')
+        """
+        out = copy.copy(self)
+        out._samples, out._actuations = dict(self._samples), dict(self._actuations)
+        out._by_id, out._kind = dict(self._by_id), dict(self._kind)
+        for loop, (m1, m2) in loops.items():
+            if loop in out._samples:
+                if (out._samples[loop].frame_id, out._actuations[loop].frame_id) != (m1, m2):
+                    raise ValueError(f"loop {loop!r}: has ids 0x{out._samples[loop].frame_id:03X}/"
+                                     f"0x{out._actuations[loop].frame_id:03X} already, not 0x{m1:03X}/0x{m2:03X}")
+                continue
+            for kind, frame_id, table, template in (("sample", m1, out._samples, self._samples["l1"]),
+                                                    ("actuation", m2, out._actuations, self._actuations["l1"])):
+                if not (isinstance(frame_id, int) and 0 <= frame_id <= 0x7FF):
+                    raise ValueError(f"loop {loop!r}: expected an 11-bit id for its {kind}, got {frame_id!r}")
+                if (frame_id, False) in out._by_id:
+                    raise ValueError(f"loop {loop!r}: id 0x{frame_id:03X} is {out._by_id[(frame_id, False)].name}'s")
+                message = copy.deepcopy(template)
+                message.frame_id = frame_id
+                message.name = f"{loop.upper()}_{'M1_Sample' if kind == 'sample' else 'M2_Actuation'}"
+                table[loop] = message
+                out._by_id[(frame_id, False)] = message
+                out._kind[message.name] = (kind, loop)
+        out._sample_ids = _describe_ids(out._samples)
+        out._actuation_ids = _describe_ids(out._actuations)
+        return out
+
     def _message_named(self, name: str) -> Message:
         try:
             return self._database.get_message_by_name(name)
@@ -384,7 +434,7 @@ class Codec:
         try:
             return table[loop]
         except (KeyError, TypeError):
-            valid = ", ".join(repr(name) for name in LOOPS)
+            valid = ", ".join(repr(name) for name in table)
             raise ValueError(f"loop: expected one of {valid}, got {loop!r}") from None
 
     # -- encoding --------------------------------------------------------

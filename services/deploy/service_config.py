@@ -67,7 +67,7 @@ CLOCKS = ("virtual", "wall")
 
 def is_service_name(name: str) -> bool:
     """A service of :data:`SERVICES`, or a node of a loop on a shared bus (``l1_sensor``, ``l2_plant``...)."""
-    return name in SERVICES or re.fullmatch(r"l\d+_(sensor|controller|actuator|plant)", name) is not None
+    return name in SERVICES or re.fullmatch(r"[a-z][a-z0-9]*_(sensor|controller|actuator|plant)", name) is not None
 
 
 class ConfigError(ValueError):
@@ -127,7 +127,7 @@ def _scenario(path, i: int, d) -> Scenario:
     if "n_samples" in d and not (isinstance(d["n_samples"], int) and not isinstance(d["n_samples"], bool)
                                  and d["n_samples"] >= 1):
         raise _err(path, f"{where}.n_samples", f"expected a whole number of samples >= 1, got {d['n_samples']!r}")
-    if "loop" in d and d["loop"] not in LOOPS:
+    if "loop" in d and d["loop"] not in LOOPS and d.get("ids") is None:
         raise _err(path, f"{where}.loop", f"unknown loop {d['loop']!r}; valid: {', '.join(LOOPS)}")
     if "noise_std" in d and not (isinstance(d["noise_std"], (int, float)) and math.isfinite(d["noise_std"])
                                  and d["noise_std"] >= 0):

@@ -155,6 +155,9 @@ class Scenario:
         every command to ``t_sample + deadline``, so the delay is constant.
     deadline : float, optional
         The buffer's deadline (s; default: the delay profile's upper bound).
+    ids : tuple of int, optional
+        ``(M1 id, M2 id)`` of a loop beyond the DBC's ``l1`` and ``l2`` (any
+        name): its frames have the DBC's loop layout under these 11-bit ids.
     """
 
     plant: str
@@ -193,6 +196,7 @@ class Scenario:
     bit_error_rate: float = 0.0
     compensation: str | None = None
     deadline: float | None = None
+    ids: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         # JSON and TOML bring lists: hold tuples, so that a scenario read back equals the one written
@@ -271,6 +275,16 @@ class Scenario:
             obs = tuple((z.real, z.imag) for z in DESIGN_PRESETS[self.plant]()[1]) if self.plant in DESIGN_PRESETS else ()
         return DesignSpec(_z_poly(self.poles, h), _z_poly(obs or (), h))
 
+    @property
+    def sample_id(self) -> int:
+        """CAN id of this loop's M1 (the DBC's for ``l1``/``l2``, else ``ids[0]``)."""
+        return int(self.ids[0]) if self.ids is not None else SAMPLE_IDS[self.loop]
+
+    @property
+    def actuation_id(self) -> int:
+        """CAN id of this loop's M2 (the DBC's for ``l1``/``l2``, else ``ids[1]``)."""
+        return int(self.ids[1]) if self.ids is not None else ACTUATION_IDS[self.loop]
+
     def actuator_deadline(self) -> float | None:
         """The deadline of the actuator's buffer (``compensation = "buffer"``), or ``None``."""
         if self.compensation is None:
@@ -341,8 +355,8 @@ def bus_config(scenario: Scenario) -> BusConfig:
     return BusConfig(
         bitrate=scenario.bitrate,
         senders=("sensor", "controller"),
-        receivers={"controller": (SAMPLE_IDS[loop],), "actuator": (ACTUATION_IDS[loop],)},
-        inject={ACTUATION_IDS[loop]: tuple(taus)},
+        receivers={"controller": (scenario.sample_id,), "actuator": (scenario.actuation_id,)},
+        inject={scenario.actuation_id: tuple(taus)},
         seed=scenario.seed,
         **extra,
     )
@@ -351,11 +365,20 @@ def bus_config(scenario: Scenario) -> BusConfig:
 _CODEC: list[Codec] = []
 
 
-def shared_codec() -> Codec:
-    """One parsed DBC per process (a codec holds no per-run state)."""
+_LOOP_CODECS: dict = {}
+
+
+def shared_codec(loops=()) -> Codec:
+    """One parsed DBC per process (a codec holds no per-run state); with ``loops``
+    (scenarios), one that also knows their loops beyond the DBC's (``Scenario.ids``)."""
     if not _CODEC:
         _CODEC.append(Codec())
-    return _CODEC[0]
+    extra = tuple(sorted((sc.loop, (int(sc.ids[0]), int(sc.ids[1]))) for sc in loops if sc.ids is not None))
+    if not extra:
+        return _CODEC[0]
+    if extra not in _LOOP_CODECS:
+        _LOOP_CODECS[extra] = _CODEC[0].with_loops(dict(extra))
+    return _LOOP_CODECS[extra]
 
 
 def _actuator_options(scenario: Scenario) -> dict:
@@ -384,7 +407,7 @@ def build_node(scenario: Scenario, name: str, options: NodeOptions | None = None
         build = _BUILD[name]
     except KeyError:
         raise KeyError(f"no node {name!r} in the loop; nodes: {', '.join(NODE_NAMES)}") from None
-    return build(scenario, options or NodeOptions(), shared_codec())
+    return build(scenario, options or NodeOptions(), shared_codec((scenario,)))
 
 
 def build_nodes(scenario: Scenario, options: NodeOptions | None = None) -> list:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -58,7 +59,7 @@ __all__ = ["ScenarioError", "ScenarioFile", "load_scenario_file", "scenario_from
            "validate", "validate_loops", "poles_from_spec"]
 
 _TOP = ("name", "seed", "plant", "sampling", "reference", "controller", "delay", "network", "loop")
-_LOOP = ("name", "seed", "loop", "plant", "sampling", "reference", "controller", "delay", "network")
+_LOOP = ("name", "seed", "loop", "ids", "plant", "sampling", "reference", "controller", "delay", "network")
 _TABLES = {
     "plant": ("preset", "num", "den", "A", "B", "C", "D", "zeros", "poles", "gain", "input_delay", "noise_std"),
     "sampling": ("h", "samples", "ise_window"),
@@ -66,7 +67,7 @@ _TABLES = {
     "controller": ("kind", "model", "order", "poles", "observer", "forgetting_factor", "p0", "initial_guess",
                    "initial_pole", "u_limits", "R", "S", "T", "kp", "ki", "kd", "tf", "compensation", "deadline"),
     "delay": ("profile", "ref", "bound", "file", "recording", "values", "source", "shape", "scale"),
-    "network": ("bitrate", "bit_error_rate", "background", "loop"),
+    "network": ("bitrate", "bit_error_rate", "background", "loop", "ids"),
 }
 
 
@@ -407,7 +408,18 @@ def _loop(d: dict, where: str, base: Path, shared: dict, applied_delays) -> Scen
                         _num(src.get("offset", 0.0), f + ".offset", where, 0), sporadic))
         kw["background"] = tuple(out)
     loop = d.get("loop", net.get("loop", "l1"))
+    if not (isinstance(loop, str) and re.fullmatch(r"[a-z][a-z0-9]*", loop)):
+        raise _fail(where, "loop", f"expected a loop name of lower-case letters and digits (l1, l2, or one of your own "
+                    f"with ids), got {loop!r}")
     kw["loop"] = loop
+    ids = d.get("ids", net.get("ids"))
+    if ids is not None:
+        if not (isinstance(ids, list) and len(ids) == 2 and all(isinstance(i, int) and not isinstance(i, bool)
+                                                                 and 0 <= i <= 0x7FF for i in ids)):
+            raise _fail(where, "ids", f"expected [M1 id, M2 id], two 11-bit CAN ids (0x000-0x7FF), got {ids!r}")
+        if ids[0] == ids[1]:
+            raise _fail(where, "ids", f"M1 and M2 need two ids, got 0x{ids[0]:03x} twice")
+        kw["ids"] = (int(ids[0]), int(ids[1]))
     return Scenario(**kw)
 
 
@@ -451,7 +463,7 @@ def scenario_from_toml(text: str, where: str = "", base=None, applied_delays=Non
             if bad:
                 raise _fail(w, bad[0], f"unknown field; valid fields: {', '.join(_LOOP)}")
             if "loop" not in ld:
-                raise _fail(w, "loop", f"missing: each loop needs its ids, one of {', '.join(LOOPS)}")
+                raise _fail(w, "loop", f"missing: each loop needs its name and ids ({', '.join(LOOPS)}, or a name with ids)")
             if "network" in ld:
                 raise _fail(w, "network", "the loops share one bus: give [network] once, at the top")
             loops.append(_loop(ld, w, base, {"name": f"{name}-{i}", **shared}, applied_delays))
@@ -501,8 +513,18 @@ def validate(sc: Scenario, where: str = "") -> None:
     h = sc.period
     if not (math.isfinite(h) and h > 0):
         raise _fail(where, "sampling.h", f"expected a sampling period > 0, got {h!r}")
-    if sc.loop not in LOOPS:
-        raise _fail(where, "loop", f"unknown loop {sc.loop!r}; valid: {', '.join(LOOPS)} (each with its CAN ids)")
+    if sc.loop in LOOPS and sc.ids is not None and sc.ids != (SAMPLE_IDS[sc.loop], ACTUATION_IDS[sc.loop]):
+        raise _fail(where, "ids", f"loop {sc.loop!r} has the DBC's ids 0x{SAMPLE_IDS[sc.loop]:03x}/"
+                    f"0x{ACTUATION_IDS[sc.loop]:03x}: give the loop another name for ids of its own")
+    if sc.loop not in LOOPS and sc.ids is None:
+        raise _fail(where, "ids", f"loop {sc.loop!r} is not one of the DBC's ({', '.join(LOOPS)}): it needs its "
+                    "[M1 id, M2 id]")
+    if sc.ids is not None and sc.loop not in LOOPS:
+        taken = {**{v: f"{k} (background)" for k, v in BACKGROUND_IDS.items()},
+                 **{SAMPLE_IDS[l]: f"{l}'s M1" for l in LOOPS}, **{ACTUATION_IDS[l]: f"{l}'s M2" for l in LOOPS}}
+        for i in sc.ids:
+            if i in taken:
+                raise _fail(where, "ids", f"0x{i:03x} is the DBC's {taken[i]}")
     eig = np.linalg.eigvals(plant.A)
     with np.errstate(over="ignore", invalid="ignore"):
         zpoles = np.exp(eig * h)
@@ -573,13 +595,18 @@ def validate(sc: Scenario, where: str = "") -> None:
 def validate_loops(loops, where: str = "") -> None:
     """:func:`validate` every loop, then what they share: distinct loops (CAN ids), one bitrate and network."""
     seen: dict[str, int] = {}
+    ids: dict[int, int] = {}
     for i, sc in enumerate(loops):
         w = (f"{where}: loop[{i}]" if where else f"loop[{i}]") if len(loops) > 1 else where
         validate(sc, w)
         if sc.loop in seen:
             j = seen[sc.loop]
             raise _fail(w, "loop", f"{sc.loop!r} is already loop[{j}]'s: both would send on CAN ids "
-                        f"0x{SAMPLE_IDS[sc.loop]:03x} (M1) and 0x{ACTUATION_IDS[sc.loop]:03x} (M2)")
+                        f"0x{sc.sample_id:03x} (M1) and 0x{sc.actuation_id:03x} (M2)")
+        for frame_id in (sc.sample_id, sc.actuation_id):
+            if frame_id in ids:
+                raise _fail(w, "ids", f"CAN id 0x{frame_id:03x} is already loop[{ids[frame_id]}]'s")
+            ids[frame_id] = i
         seen[sc.loop] = i
     first = loops[0]
     for i, sc in enumerate(loops[1:], 1):
@@ -691,6 +718,8 @@ def scenario_toml(loops, name: str | None = None) -> str:
         tables = _loop_tables(sc)
         if sc.loop != "l1":
             tables["network"]["loop"] = sc.loop
+        if sc.ids is not None:
+            tables["network"]["ids"] = [int(sc.ids[0]), int(sc.ids[1])]
         for key, tab in tables.items():
             lines += ["", f"[{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in tab.items()]
         return "\n".join(lines) + "\n"
@@ -701,7 +730,7 @@ def scenario_toml(loops, name: str | None = None) -> str:
         tables = _loop_tables(sc)
         del tables["network"]
         lines += ["", "[[loop]]", f"name = {_toml_value(sc.plant)}", f"loop = {_toml_value(sc.loop)}",
-                  f"seed = {int(sc.seed)}"]
+                  f"seed = {int(sc.seed)}"] + ([f"ids = {_toml_value([int(x) for x in sc.ids])}"] if sc.ids else [])
         for key, tab in tables.items():
             lines += [f"[loop.{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in tab.items()]
     return "\n".join(lines) + "\n"

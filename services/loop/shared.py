@@ -25,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from jitterloop.protocol.codec import ACTUATION_IDS, LOOPS, SAMPLE_IDS
+from jitterloop.protocol.codec import LOOPS
 
 from jitterloop.services.nodes.actuator import ActuatorNode
 from jitterloop.services.nodes.bus import BackgroundSource, BusConfig, CanBusNode
@@ -105,9 +105,9 @@ def checked_loops(scenarios: Sequence[Scenario]) -> tuple[Scenario, ...]:
         raise SharedBusError("scenarios: expected at least one scenario, got none")
     seen: dict[str, int] = {}
     for i, sc in enumerate(scenarios):
-        if sc.loop not in LOOPS:
+        if sc.loop not in LOOPS and sc.ids is None:
             valid = ", ".join(repr(name) for name in LOOPS)
-            raise SharedBusError(f"scenario {i}: expected loop one of {valid}, got {sc.loop!r}")
+            raise SharedBusError(f"scenario {i}: expected loop one of {valid} or its own ids, got {sc.loop!r}")
         if sc.loop in seen:
             raise SharedBusError(
                 f"scenario {i}: loop {sc.loop!r} is already used by scenario {seen[sc.loop]}; "
@@ -131,10 +131,10 @@ def shared_bus_config(scenarios: Sequence[Scenario], network: Network = Network(
     for sc in checked_loops(scenarios):
         loop = sc.loop
         senders += [node_name(loop, "sensor"), node_name(loop, "controller")]
-        receivers[node_name(loop, "controller")] = (SAMPLE_IDS[loop],)
-        receivers[node_name(loop, "actuator")] = (ACTUATION_IDS[loop],)
+        receivers[node_name(loop, "controller")] = (sc.sample_id,)
+        receivers[node_name(loop, "actuator")] = (sc.actuation_id,)
         taus = sc.profile().sequence(sc.n_samples, sc.seed)
-        inject[ACTUATION_IDS[loop]] = tuple(float(t) for t in taus)
+        inject[sc.actuation_id] = tuple(float(t) for t in taus)
     return BusConfig(bitrate=network.bitrate, senders=tuple(senders), receivers=receivers, inject=inject,
                      background=tuple(network.background), bit_error_rate=network.bit_error_rate, seed=network.seed,
                      until=network.until)
@@ -142,7 +142,7 @@ def shared_bus_config(scenarios: Sequence[Scenario], network: Network = Network(
 
 def shared_nodes(scenarios: Sequence[Scenario], network: Network = Network()) -> tuple[list, tuple[str, ...]]:
     """Fresh nodes (the bus first, then each loop's sensor, controller, actuator, plant) and their links."""
-    codec = shared_codec()
+    codec = shared_codec(scenarios)
     nodes: list = [CanBusNode(shared_bus_config(scenarios, network), name=BUS_NAME, codec=codec)]
     links: list[str] = []
     for sc in checked_loops(scenarios):

@@ -66,7 +66,7 @@ def test_user_plants_run_in_process_and_track(name):
 
 
 def test_every_shipped_file_reads_back_from_its_canonical_form():
-    assert {"paper-first", "paper-second", "shared-bus", *USER_PLANTS} <= set(SHIPPED)
+    assert {"paper-first", "paper-second", "shared-bus", "three-loops", *USER_PLANTS} <= set(SHIPPED)
     for name in SHIPPED:
         sf = load_scenario(shipped(name))
         assert scenario_from_toml(scenario_toml(sf.loops, sf.name)).loops == sf.loops, name
@@ -203,8 +203,21 @@ preset = "second"
 """
 
 
-@pytest.mark.parametrize("what,text,field", BAD + [("two loops, same CAN ids", TWO_LOOPS, "loop[1]: loop")],
-                         ids=[b[0] for b in BAD] + ["same CAN ids"])
+OWN_IDS = [
+    ("own loop without ids", TWO_LOOPS.replace('loop = "l1"\n[loop.plant]\npreset = "second"',
+                                               'loop = "motor"\n[loop.plant]\npreset = "second"'), "loop[1]: ids"),
+    ("own ids on a background id", TWO_LOOPS.replace('loop = "l1"\n[loop.plant]\npreset = "second"',
+                                                     'loop = "motor"\nids = [0x080, 0x128]\n[loop.plant]\npreset = "second"'),
+     "loop[1]: ids"),
+    ("own ids on another loop's", TWO_LOOPS.replace('loop = "l1"\n[loop.plant]\npreset = "first"',
+                                                    'loop = "a"\nids = [0x130, 0x128]\n[loop.plant]\npreset = "first"')
+     .replace('loop = "l1"\n[loop.plant]\npreset = "second"', 'loop = "b"\nids = [0x140, 0x128]\n[loop.plant]\npreset = "second"'),
+     "loop[1]: ids"),
+]
+
+
+@pytest.mark.parametrize("what,text,field", BAD + [("two loops, same CAN ids", TWO_LOOPS, "loop[1]: loop")] + OWN_IDS,
+                         ids=[b[0] for b in BAD] + ["same CAN ids"] + [b[0] for b in OWN_IDS])
 def test_bad_scenarios_are_one_line_naming_the_field(what, text, field):
     with pytest.raises(ScenarioError) as info:
         scenario_from_toml(text, "bad.toml")

@@ -33,3 +33,22 @@ def test_first_and_second_order_loops_with_background_traffic_equal_the_in_proce
     assert sum(1 for n, r in tel if n == "bus" and str(r.get("sender", "")).startswith("bg:")) > 100
     for name, node in rt.wiring.nodes.items():
         assert campaign.finals[0][name]["state"] == state_digest(node.state), name
+
+
+def test_three_loops_one_on_ids_of_its_own_equal_the_in_process_run():
+    from dataclasses import replace
+
+    loops = tuple(replace(sc, n_samples=12) for sc in load_scenario("three-loops").loops)
+    assert loops[2].loop == "motor" and (loops[2].sample_id, loops[2].actuation_id) == (0x130, 0x128)
+    campaign = run_in_threads([loops], prefix="test/threeloops", topology=shared_topology(loops))
+    rt = InProcessRuntime(Wiring(*shared_nodes(list(loops), network_of(loops)))).run()
+    tel = campaign.telemetry[0]
+    for sc in loops:
+        pre = f"{sc.loop}_"
+        ref = runlog_from_telemetry([(n, r) for n, r in rt.telemetry if n.startswith(pre)], sc.period)
+        got = runlog_from_telemetry([(n, r) for n, r in tel if n.startswith(pre)], sc.period)
+        assert got.k.size == 12
+        for name in ("y", "u", "theta", "t_apply"):
+            assert np.max(np.abs(getattr(got, name) - getattr(ref, name))) <= 1e-9, (sc.loop, name)
+    ids = {r["id"] for n, r in tel if n == "bus" and r.get("ch") == "bus"}
+    assert {0x130, 0x128} <= ids
