@@ -32,6 +32,7 @@ from jitterloop.services.nodes.bus import BackgroundSource, BusConfig, CanBusNod
 from jitterloop.services.nodes.controller import ControllerNode
 from jitterloop.services.nodes.plant_host import PlantNode
 from jitterloop.services.nodes.sensor import SensorNode
+from jitterloop.services.loop.options import NodeOptions
 from jitterloop.services.loop.scenario import BITRATE, Scenario, background_sources, shared_codec
 
 __all__ = ["BUS_NAME", "ROLES", "SharedBusError", "Network", "node_name", "loop_links", "checked_loops",
@@ -140,8 +141,11 @@ def shared_bus_config(scenarios: Sequence[Scenario], network: Network = Network(
                      until=network.until)
 
 
-def shared_nodes(scenarios: Sequence[Scenario], network: Network = Network()) -> tuple[list, tuple[str, ...]]:
-    """Fresh nodes (the bus first, then each loop's sensor, controller, actuator, plant) and their links."""
+def shared_nodes(scenarios: Sequence[Scenario], network: Network = Network(),
+                 options: NodeOptions | None = None) -> tuple[list, tuple[str, ...]]:
+    """Fresh nodes (the bus first, then each loop's sensor, controller, actuator, plant) and their links,
+    with ``options``' protections (SecOC in every loop's sensor, controller and actuator; the actuators' watchdog)."""
+    o = options or NodeOptions()
     codec = shared_codec(scenarios)
     nodes: list = [CanBusNode(shared_bus_config(scenarios, network), name=BUS_NAME, codec=codec)]
     links: list[str] = []
@@ -149,10 +153,10 @@ def shared_nodes(scenarios: Sequence[Scenario], network: Network = Network()) ->
         loop = sc.loop
         deadline = sc.actuator_deadline()
         nodes += [
-            SensorNode(sc.period, sc.n_samples, loop, name=node_name(loop, "sensor"), codec=codec),
-            ControllerNode(sc.controller_config(), loop, name=node_name(loop, "controller"), codec=codec),
-            ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec,
-                         **({} if deadline is None else {"deadline": deadline})),
+            SensorNode(sc.period, sc.n_samples, loop, name=node_name(loop, "sensor"), codec=codec, secoc=o.secoc),
+            ControllerNode(sc.controller_config(), loop, name=node_name(loop, "controller"), codec=codec, secoc=o.secoc),
+            ActuatorNode(loop, name=node_name(loop, "actuator"), codec=codec, secoc=o.secoc, watchdog=o.watchdog,
+                         fail_safe=o.fail_safe, **({} if deadline is None else {"deadline": deadline})),
             PlantNode(sc.preset.plant, sc.noise_std, seed=None if sc.noise_std == 0 else sc.seed + 1,
                       name=node_name(loop, "plant"),
                       **({"input_delay": float(sc.input_delay)} if sc.input_delay else {})),

@@ -66,12 +66,13 @@ def shared_setup(loops, clock: str = "virtual", speed: float = 1.0) -> dict:
     return {"loops": [asdict(sc) for sc in loops], "clock": clock, "speed": speed}
 
 
-def make_shared_factory(name: str):
-    """``factory(setup) -> node`` building node ``name`` (``bus`` or ``lN_role``) of a shared-bus setup."""
+def make_shared_factory(name: str, options: NodeOptions | None = None):
+    """``factory(setup) -> node`` building node ``name`` (``bus`` or ``lN_role``) of a shared-bus setup,
+    with ``options``' protections."""
 
     def factory(setup: dict):
         loops = [Scenario(**d) for d in setup["loops"]]
-        nodes, _ = shared_nodes(loops, network_of(loops))
+        nodes, _ = shared_nodes(loops, network_of(loops), options)
         for node in nodes:
             if node.name == name:
                 return node
