@@ -185,6 +185,10 @@ def test_a_built_wheel_installs_one_top_level_name(tmp_path):
     r = subprocess.run([str(py), "-I", "-c", "from jitterloop.protocol.codec import Codec; Codec()"],
                        capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr
+    # and so do the shipped scenario files
+    r = subprocess.run([str(py), "-I", "-m", "jitterloop", "scenario", "check", "servo"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 0 and "servo" in r.stdout, (r.stdout, r.stderr)
 
 
 def _project_version():
