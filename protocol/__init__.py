@@ -49,6 +49,7 @@ from jitterloop.protocol.codec import (
     BACKGROUND_IDS,
     COUNTER_MODULO,
     DBC_RESOURCE,
+    MAC_SIGNAL,
     LOOPS,
     SAMPLE_IDS,
     SIGNAL_MAX,
@@ -68,7 +69,20 @@ from jitterloop.protocol.codec import (
     quantize,
 )
 from jitterloop.protocol.keys import DEFAULT_PREFIX, KeyExprError, LoopKeys, validate_chunk, validate_prefix
-from jitterloop.protocol.recording import METADATA_NAME, RECORDING_FORMAT
+from jitterloop.protocol.recording import (
+    LOG_LEVELS,
+    LOG_SCHEMA_NAME,
+    LOG_TOPIC,
+    METADATA_NAME,
+    METADATA_TYPES_NAME,
+    PARAMETER_COLOURS,
+    SERIES,
+    RECORDING_FORMAT,
+    RECORDING_FORMATS,
+    decode_metadata,
+    encode_metadata,
+    topic_for,
+)
 
 __all__ = [
     # frame
@@ -133,6 +147,7 @@ __all__ = [
     "SIGNAL_MAX",
     "COUNTER_MODULO",
     "DBC_RESOURCE",
+    "MAC_SIGNAL",
     # keys
     "LoopKeys",
     "KeyExprError",
@@ -141,5 +156,15 @@ __all__ = [
     "validate_chunk",
     # recording
     "METADATA_NAME",
+    "METADATA_TYPES_NAME",
     "RECORDING_FORMAT",
+    "RECORDING_FORMATS",
+    "LOG_TOPIC",
+    "LOG_SCHEMA_NAME",
+    "LOG_LEVELS",
+    "encode_metadata",
+    "decode_metadata",
+    "topic_for",
+    "SERIES",
+    "PARAMETER_COLOURS",
 ]

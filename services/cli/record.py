@@ -24,8 +24,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-from jitterloop.analysis.recording import analyze_recording
-
 from jitterloop.services.cli.common import CliError
 
 __all__ = ["register", "rerun_executable", "has_display", "analyze_text"]
@@ -39,8 +37,18 @@ def rerun_executable() -> str:
     found = shutil.which("rerun")
     if found is None:
         raise CliError("the rerun executable was not found next to Python nor on PATH: "
-                       "install rerun-sdk 0.41 (pip install 'rerun-sdk>=0.41,<0.42')")
+                       f"install it: pip install '{_rerun_requirement()}'")
     return found
+
+
+def _rerun_requirement() -> str:
+    """The viewer to install elsewhere: the version that wrote the file (a viewer reads its own minor's files)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"rerun-sdk=={version('rerun-sdk')}"
+    except PackageNotFoundError:
+        return "rerun-sdk>=0.41,<0.47"
 
 
 def has_display(environ=None) -> bool:
@@ -62,7 +70,7 @@ def _cmd_view(args) -> int:
     if not has_display():
         print(
             f"jitterloop view: no display here (DISPLAY and WAYLAND_DISPLAY are unset), so the viewer cannot open.\n"
-            f"  - on a machine with a display: pip install 'rerun-sdk>=0.41,<0.42' and run: rerun {path.name}\n"
+            f"  - on a machine with a display: pip install '{_rerun_requirement()}' and run: rerun {path.name}\n"
             f"  - or serve it to a browser from here: {rerun} {path} --web-viewer  (then open the address it prints)\n"
             f"  - or see the contents here: jitterloop view --print {path}",
             file=sys.stderr,
@@ -92,6 +100,9 @@ def analyze_text(result) -> str:
         f"ISE (continuous)             {_fmt(m.ise_continuous)}",
         f"diverged                     {'yes' if m.diverged else 'no'}   (max |y| {_fmt(m.max_abs_y, '.4g')})",
         "",
+        "log        " + (", ".join(f"{n} {k.lower()}" for k, n in sorted(result.log_levels.items())) or "no lines")
+        + "   attachments " + (", ".join(result.attachments) or "none"),
+        "",
         f"parameter convergence: band {result.convergence.rtol:g} |ref| + {result.convergence.atol:g}",
         f"{'param':<6} {'final':>12} {'k_final':>8} {'t_final':>9} {'theory':>12} {'k_theory':>9}",
     ]
@@ -114,6 +125,8 @@ def _cmd_analyze(args) -> int:
     path = Path(args.recording)
     if not path.is_file():
         raise CliError(f"no recording {path}")
+    from jitterloop.analysis.recording import analyze_recording
+
     result = analyze_recording(path, plant=plant)
     for w in result.warnings:
         print(f"jitterloop analyze: warning: {w}", file=sys.stderr)
@@ -140,7 +153,7 @@ def register(subparsers) -> None:
         "analyze", help="ISE, parameters and their convergence from one MCAP recording",
         description="Read REC.mcap (a truncated file is read up to its last complete chunk, with a warning) "
                     "and report the sampled and continuous ISE, the final parameter estimates and, per "
-                    "parameter, the sample from which it stays within 5 %% + 0.005 of its final value.",
+                    "parameter, the sample from which it stays within 5 % + 0.005 of its final value.",
     )
     p.add_argument("recording", metavar="REC.mcap", help="the .mcap file")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -5,7 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
-__all__ = ["register"]
+__all__ = ["register", "SERVICE_NAMES"]
+
+#: :data:`jitterloop.services.deploy.service_config.SERVICES`, for the parser without importing the deployment
+#: (a test keeps them equal).
+SERVICE_NAMES = ("sensor", "bus", "controller", "actuator", "plant", "recorder", "coordinator", "router")
 
 
 def _cmd_service(args) -> int:
@@ -23,8 +27,6 @@ def _cmd_service(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``jitterloop service``."""
-    from jitterloop.services.deploy.service_config import SERVICES
-
     p = subparsers.add_parser(
         "service",
         help="run one service (router, sensor, bus, controller, actuator, plant, recorder, coordinator) in this process",
@@ -34,7 +36,7 @@ def register(subparsers) -> None:
             "coordinator ends the campaign; the coordinator runs the file's [run] scenarios."
         ),
     )
-    p.add_argument("name", metavar="NAME", help=f"which service: {', '.join(SERVICES)}, or the node of a loop on a "
+    p.add_argument("name", metavar="NAME", help=f"which service: {', '.join(SERVICE_NAMES)}, or the node of a loop on a "
                                                "shared bus (l1_sensor, l2_plant...)")
     p.add_argument("--config", required=True, type=Path, help="service configuration file (TOML)")
     p.set_defaults(func=_cmd_service)

@@ -10,18 +10,7 @@ import argparse
 import time
 from pathlib import Path
 
-from jitterloop.analysis.sweep import (
-    DEFAULT_BOUNDS,
-    format_sweep,
-    plot_sweep,
-    run_sweep,
-    summarize_sweep,
-    sweep_points,
-    write_sweep_json,
-)
-
-from jitterloop.services.cli.common import CliError, default_out, fresh_dir
-from jitterloop.services.studies.sweep import run_point
+from jitterloop.services.cli.common import CliError, default_out, fresh_dir, positive_int
 
 __all__ = ["parse_bounds", "register"]
 
@@ -86,6 +75,23 @@ def _sweep_scenario(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
+    from jitterloop.analysis.sweep import (
+        DEFAULT_BOUNDS,
+        format_sweep,
+        plot_sweep,
+        run_sweep,
+        summarize_sweep,
+        sweep_points,
+        write_sweep_json,
+    )
+    from jitterloop.services.studies.sweep import run_point
+
+    if args.bounds is None:
+        args.bounds = DEFAULT_BOUNDS
+    if args.jobs is not None and args.jobs < 1:
+        raise CliError(f"--jobs: expected a positive number of processes, got {args.jobs}")
+    if args.periods < 0:
+        raise CliError(f"--periods: expected 0 or more, got {args.periods}")
     if args.scenario is not None:
         return _sweep_scenario(args)
     for p in args.plants:
@@ -111,9 +117,9 @@ def _cmd_sweep(args) -> int:
         "elapsed_s": elapsed, "runtime": "inproc",
     }
     write_sweep_json(results, cells, out / "sweep.json", config)
-    plot_sweep(cells, out / "sweep.png")
+    figure = plot_sweep(cells, out / f"sweep.{args.format}")
     print(format_sweep(cells))
-    print(f"\n{len(points)} runs in {elapsed:.1f} s; {out / 'sweep.json'}, {out / 'sweep.png'}")
+    print(f"\n{len(points)} runs in {elapsed:.1f} s; {out / 'sweep.json'}, {figure}")
     return 0
 
 
@@ -125,7 +131,7 @@ def register(subparsers) -> None:
         description=(
             "Run the paper's loop with a uniform delay ref + U(0, b h) for each bound b at the paper's h, "
             "and across the rule-of-thumb interval of h at one bound, for every plant, model and seed; "
-            "print the ISE table, write OUT/sweep.json and OUT/sweep.png."
+            "print the ISE table, write OUT/sweep.json and OUT/sweep.png (or .pdf, .svg: --format)."
         ),
     )
     p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
@@ -137,8 +143,8 @@ def register(subparsers) -> None:
                    help="--scenario: samples of each simulated frozen-loop point (default 1500)")
     p.add_argument("--plants", type=_csv(str), default=("first", "second"), help="comma-separated (default first,second)")
     p.add_argument("--models", type=_csv(int), default=(1, 2), help="comma-separated (default 1,2)")
-    p.add_argument("--seeds", type=int, default=20, help="number of seeds, 0..N-1 (default 20)")
-    p.add_argument("--bounds", type=parse_bounds, default=DEFAULT_BOUNDS,
+    p.add_argument("--seeds", type=positive_int, default=20, help="number of seeds, 0..N-1 (default 20)")
+    p.add_argument("--bounds", type=parse_bounds, default=None,
                    help="delay bounds as fractions of h: START:STOP:STEP or a list (default 0:1:0.1)")
     p.add_argument("--periods", type=int, default=7,
                    help="number of sampling periods across the rule-of-thumb interval (default 7; 0: no period sweep)")
@@ -146,7 +152,8 @@ def register(subparsers) -> None:
     p.add_argument("--basis", choices=("design", "plant"), default="design",
                    help="rule of thumb on the closed-loop design (default; gives the paper's h as the upper limit) "
                         "or on the open-loop plant")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/sweep-TIMESTAMP); must be new or empty")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure format (default png)")
     p.set_defaults(func=_cmd_sweep)

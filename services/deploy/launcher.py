@@ -12,6 +12,7 @@ share the scenarios so both cores work.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -36,7 +37,7 @@ CHILD_SERVICES = NODE_NAMES + ("recorder",)
 
 
 def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, credentials: Path | None = None,
-                         scenario_file: Path | None = None) -> Path:
+                         can_mirror: str | None = None, scenario_file: Path | None = None) -> Path:
     """The configuration file the child services read.
 
     With ``credentials`` every child logs in to the router under its own name
@@ -49,6 +50,8 @@ def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, cred
     # absolute paths: a relative one in a config file is read relative to the file's own folder
     text = (f'prefix = "{prefix}"\n\n[zenoh]\nmode = "client"\nconnect = ["{endpoint}"]\nlistener = "coordinator"\n\n'
             f'[recorder]\nout = "{Path(out).resolve().as_posix()}"\n')
+    if can_mirror:  # the recorder sends every delivered frame on this python-can interface
+        text += f"can_mirror = {json.dumps(str(can_mirror))}\n"
     if scenario_file is not None:  # several loops on one bus: every host builds its node from the file
         text += f'\n[run]\nscenario_file = "{Path(scenario_file).resolve().as_posix()}"\n'
     if credentials is not None:
@@ -84,7 +87,7 @@ def _spawn(name: str, config: Path, log: Path) -> subprocess.Popen:
 
 
 def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtual", speed: float = 1.0,
-              on_run=None, shared_file: Path | None = None) -> StackResult:
+              on_run=None, can_mirror: str | None = None, shared_file: Path | None = None) -> StackResult:
     """Run ``scenarios`` (a list of ``(index, Scenario)``) on one stack of processes.
 
     With ``shared_file`` (a scenario file of several loops on one bus) every item
@@ -98,7 +101,8 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
         topo = shared_topology(load_scenario_file(shared_file).loops)
     children = topo.names + ("recorder",)
     users = write_credentials(workdir / f"users-{tag}.txt", children + ("coordinator",))
-    config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users, shared_file)
+    config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users, can_mirror,
+                                  shared_file)
     keys = LoopKeys(prefix)
     logs = [workdir / f"{tag}-{name}.log" for name in children]
     procs: list[subprocess.Popen] = []
@@ -139,7 +143,7 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
 
 
 def run_stacks(scenarios, out: Path, workdir: Path, jobs: int = 2, clock: str = "virtual", speed: float = 1.0,
-               on_run=None) -> list:
+               on_run=None, can_mirror: str | None = None) -> list:
     """Share ``scenarios`` over ``jobs`` stacks run in parallel; returns
     ``(index, scenario, recorder report)`` in scenario order."""
     items = list(enumerate(scenarios))
@@ -156,7 +160,8 @@ def run_stacks(scenarios, out: Path, workdir: Path, jobs: int = 2, clock: str = 
 
     def work(j):
         try:
-            results[j] = run_stack(shares[j], out, workdir, f"s{os.getpid()}x{j}", clock, speed, safe_on_run)
+            results[j] = run_stack(shares[j], out, workdir, f"s{os.getpid()}x{j}", clock, speed, safe_on_run,
+                                   can_mirror)
         except BaseException as exc:
             errors.append(exc)
 

@@ -100,9 +100,22 @@ class RecorderService:
     file is never overwritten: the run is recorded under a new name.
     """
 
-    def __init__(self, session, keys: LoopKeys, out: Path):
+    def __init__(self, session, keys: LoopKeys, out: Path, config_path: str | None = None,
+                 can_mirror: str | None = None):
         self.keys = keys
         self.out = Path(out)
+        self._mirror = None
+        if can_mirror:  # every delivered frame onto a python-can interface, as the recorder receives it
+            # imported only when configured: python-can costs a service 0.17 s at start-up otherwise
+            from jitterloop.services.runtime.can_bridge import CanMirror, open_bus
+
+            self._mirror = CanMirror(open_bus(can_mirror))
+        self._config_text = None
+        if config_path:  # stored in every recording (config/services.toml)
+            try:
+                self._config_text = Path(config_path).read_bytes()
+            except OSError:
+                self._config_text = None
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._subs = [
             session.declare_subscriber(keys.telemetry_all, lambda s: self._q.put(("tel", s.payload.to_bytes()))),
@@ -115,6 +128,8 @@ class RecorderService:
         wait_matching([self._report], time.monotonic() + timeout, "recorder")
 
     def close(self) -> None:
+        if self._mirror is not None:
+            self._mirror.bus.shutdown()
         for s in self._subs:
             s.undeclare()
         self._report.undeclare()
@@ -134,7 +149,8 @@ class RecorderService:
         else:
             scenario = Scenario(**setup["scenario"])
             meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
-        return RecordingWriter(mcap, rrd, meta), {"mcap": str(mcap), "rrd": str(rrd)}
+        extra = {"config/services.toml": ("application/toml", self._config_text)} if self._config_text else None
+        return RecordingWriter(mcap, rrd, meta, attachments=extra), {"mcap": str(mcap), "rrd": str(rrd)}
 
     def serve(self) -> None:
         """Record runs until the coordinator says ``exit``."""
@@ -152,6 +168,8 @@ class RecorderService:
             nonlocal count
             for rec in m["recs"]:
                 writer.add(m["node"], rec)
+                if self._mirror is not None:
+                    self._mirror(m["node"], rec)
             count += len(m["recs"])
             if m.get("inst") is not None:
                 ends[m["inst"]] = max(ends.get(m["inst"], 0), int(m.get("seq", 0)) + len(m["recs"]))
@@ -192,16 +210,18 @@ class RecorderService:
                         flush = {None: int(msg["expected"])}
             if flush is not None and writer is not None and all(
                     (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
-                writer.close()
-                writer = None
                 # records the hosts sent in this run that this file does not hold: lost in transit, or sent
                 # before this recorder started (a restart: they are in the earlier file)
                 missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
                 if missing:
-                    print(f"recorder: run {run}: {missing} telemetry record(s) of this run are not in "
-                          f"{paths.get('mcap')}", file=sys.stderr, flush=True)
+                    line = f"run {run}: {missing} telemetry record(s) of this run are not in {paths.get('mcap')}"
+                    print(f"recorder: {line}", file=sys.stderr, flush=True)
+                    writer.log("recorder", "WARNING", line)  # and in the file's own log
+                writer.close()
+                writer = None
+                mirrored = {} if self._mirror is None else {"mirrored": self._mirror.sent, "mirror_failed": self._mirror.failed}
                 self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
-                                        "missing": missing, **paths}))
+                                        "missing": missing, **mirrored, **paths}))
                 flush = None
 
 
@@ -264,7 +284,7 @@ def run_service(name: str, config: ServiceConfig) -> int:
                 host.close()
             return 0
         if name == "recorder":
-            rec = RecorderService(session, keys, Path(config.out))
+            rec = RecorderService(session, keys, Path(config.out), config.path, config.can_mirror)
             try:
                 rec.wait_ready(timeout=120)
                 rec.serve()
