@@ -73,6 +73,9 @@ COMMAND_HELP: dict[str, str] = {
     "sensitivity": "Tables 1-2 with one choice the paper leaves open changed at a time (delay, reference, RLS start, "
                    "P0, forgetting, saturation, noise)",
     "chaos": "run the loop while injecting faults and report what was detected and what it cost",
+    "scenario": "check a scenario file, list the shipped ones, or extract the one a recording carries",
+    "cost": "expected cost of a scenario's loop with its controller frozen (jump-linear analysis, as Jitterbug)",
+    "compose": "write a Docker Compose project for a scenario file: one container a node, any number of loops",
 }
 
 
