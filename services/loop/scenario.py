@@ -59,6 +59,13 @@ def _tuples(v):
     return tuple(_tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
 
 
+def _lists(v):
+    """Tuples as lists, all the way down (a dict's values too)."""
+    if isinstance(v, dict):
+        return {k: _lists(x) for k, x in v.items()}
+    return [_lists(x) for x in v] if isinstance(v, (list, tuple)) else v
+
+
 def _z_poly(poles, h: float) -> np.ndarray:
     """Polynomial in ``q^-1`` with roots ``exp(s h)`` for poles given as ``(re, im)`` pairs."""
     if not poles:
@@ -239,8 +246,9 @@ class Scenario:
         return float(self.h)
 
     def to_dict(self) -> dict:
-        """Every field as plain values: what a recording stores to be run again (:meth:`from_dict`)."""
-        return asdict(self)
+        """Every field as plain values (tuples as lists, as JSON gives them back): what a recording stores
+        to be run again (:meth:`from_dict`)."""
+        return _lists(asdict(self))
 
     @classmethod
     def from_dict(cls, d: dict) -> "Scenario":
