@@ -86,6 +86,7 @@ def _emit(args, summary: dict) -> None:
 def _cmd_run(args) -> int:
     import json
 
+    from jitterloop.analysis.completeness import run_completeness
     from jitterloop.analysis.metrics import run_metrics
     from jitterloop.analysis.recording import read_recording, runlogs
 
@@ -93,6 +94,12 @@ def _cmd_run(args) -> int:
     from jitterloop.services.loop.scenario import Scenario
     from jitterloop.services.deploy.launcher import run_stacks
 
+    import math
+
+    from jitterloop.services.loop.checks import check_scenario
+
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise CliError(f"--speed: expected a finite number > 0, got {args.speed}")
     if args.scenario is not None:
         loops = scenario_loops(args)  # validated: a bad file fails here, before any service starts
         if args.can_input or args.can_mirror:
@@ -119,7 +126,10 @@ def _cmd_run(args) -> int:
         return _run_shared_bus(args)
     scenario = Scenario(args.plant, args.delay, args.model, args.seed, n_samples=args.samples,
                         delay_file=args.delay_file, bitrate=args.bitrate)
-    scenario.profile()  # a bad delay profile fails here, before any service starts
+    try:
+        check_scenario(scenario)  # a bad field fails here, before any service starts
+    except ValueError as exc:
+        raise CliError(_option(str(exc))) from None
     return _run_one(args, scenario)
 
 
@@ -160,6 +170,7 @@ def scenario_loops(args) -> tuple:
 def _run_one(args, scenario) -> int:
     import json
 
+    from jitterloop.analysis.completeness import run_completeness
     from jitterloop.analysis.metrics import run_metrics
     from jitterloop.analysis.recording import read_recording, runlogs
 
@@ -184,10 +195,25 @@ def _run_one(args, scenario) -> int:
 
     stack_logs = sorted((out / "services").glob("*.log"))
     add_service_logs(mcap, {p.stem.split("-", 1)[-1]: p for p in stack_logs})  # s<pid>x0-<service>.log
-    log = runlogs(read_recording(mcap))
+    recording = read_recording(mcap)
+    overload = recording.channel("bus_overload")
+    for rec in overload[:1]:
+        print(f"jitterloop run: warning: the bus is over capacity: {rec.get('detail')}", file=sys.stderr)
+    try:
+        log = runlogs(recording)
+    except ValueError as exc:
+        if overload:  # say why the loop has nothing to show
+            raise CliError(f"{mcap}: {exc}: the bus was over capacity ({overload[0].get('detail')})") from None
+        raise
     m = run_metrics(log, scenario.preset)
+    health = run_completeness(log, scenario.n_samples, scenario.period)
     summary = {"recording": str(mcap), "ise": m.ise, "ise_continuous": m.ise_continuous, "diverged": m.diverged,
-               "params": m.params, "wall_s": time.perf_counter() - t0}
+               "params": m.params, "wall_s": time.perf_counter() - t0, **health.to_json(),
+               "bus_overload": overload[0].get("load") if overload else None}
+    if not health.complete:  # the ISE of another experiment than the one asked for: never a number
+        summary["ise"] = summary["ise_continuous"] = None
+        for w in health.warnings:
+            print(f"jitterloop run: warning: {w}; the ISE is not reported", file=sys.stderr, flush=True)
     if args.clock == "wall":
         summary["timing"] = wall_clock_timing(mcap, args.speed)
     if args.can_mirror:  # the recorder's count (cumulative over its runs: one run here)
@@ -252,32 +278,52 @@ def _run_bridged(args) -> int:
     return 0
 
 
+#: scenario field -> the option that sets it
+_OPTIONS = {"n_samples": "--samples", "seed": "--seed", "bitrate": "--bitrate", "delay_file": "--delay-file",
+            "delay": "--delay", "model": "--model", "plant": "--plant"}
+
+
+def _option(msg: str) -> str:
+    """A scenario error (``field: what``) in the command line's words (``--option: what``)."""
+    field, _, what = msg.partition(": ")
+    return f"{_OPTIONS.get(field, field)}: {what}"
+
+
 def _run_shared_bus(args, loops=None) -> int:
-    from jitterloop.services.loop.scenario import Scenario, background_sources
+    import json
+
+    from jitterloop.services.loop.scenario import background_sources
     from jitterloop.services.loop.scenario_file import scenario_toml
+
+    from jitterloop.services.loop.checks import check_scenario
+
+    import numpy as np
+
+    from jitterloop.analysis.metrics import run_metrics
+
+    from jitterloop.services.loop.scenario import Scenario
     from jitterloop.services.runtime.recording import RecordingWriter
     from jitterloop.services.deploy.service import recording_metadata
     from jitterloop.services.studies.shared_bus import DEFAULT_BACKGROUND, run_shared_bus
 
-    if loops is None and args.clock != "virtual":
-        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall, or give --scenario)")
-    if loops is None:
-        loops = [Scenario("first", args.delay, args.model, args.seed, n_samples=args.samples, loop="l1",
-                          bitrate=args.bitrate, delay_file=args.delay_file),
-                 Scenario("second", args.delay, args.model, args.seed, n_samples=args.samples, loop="l2",
-                          bitrate=args.bitrate, delay_file=args.delay_file)]
-        for sc in loops:
-            sc.profile()
-        background, ber, bitrate, seed = DEFAULT_BACKGROUND, 0.0, args.bitrate, args.seed
-    else:
-        background, ber = background_sources(loops[0]), loops[0].bit_error_rate
-        bitrate, seed = loops[0].bitrate, loops[0].seed
-    out = fresh_dir(args.out or default_out("run"))
-    if args.scenario is not None:  # Zenoh services, each node its own process
+    if loops is not None:  # a scenario file: Zenoh services, each node its own process
+        out = fresh_dir(args.out or default_out("run"))
         _progress(f"{len(loops)} loops on one bus: starting {1 + 4 * len(loops)} node processes, the recorder and a "
                   f"router, {args.clock} clock")
         mcap, run = _shared_over_zenoh(loops, args, out)
         return _shared_summary(args, out, mcap, run, loops, "zenoh", args.clock)
+    if args.clock != "virtual":
+        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall, or give --scenario)")
+    loops = [Scenario("first", args.delay, args.model, args.seed, n_samples=args.samples, loop="l1",
+                      bitrate=args.bitrate, delay_file=args.delay_file),
+             Scenario("second", args.delay, args.model, args.seed, n_samples=args.samples, loop="l2",
+                      bitrate=args.bitrate, delay_file=args.delay_file)]
+    for sc in loops:
+        try:
+            check_scenario(sc)
+        except ValueError as exc:
+            raise CliError(_option(str(exc))) from None
+    out = fresh_dir(args.out or default_out("run"))
     _progress(f"both loops and background traffic on one bus, in process ({args.samples} samples each)")
     (out / "recordings").mkdir(parents=True)
     meta = recording_metadata(loops[0], 0, "virtual", 1.0)
@@ -285,9 +331,33 @@ def _run_shared_bus(args, loops=None) -> int:
                                "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
     meta["scenario_file"] = scenario_toml(loops)
     mcap = out / "recordings" / "shared-bus.mcap"
+    overload = []
+
+    def record(node, rec):
+        if rec.get("ch") == "bus_overload":
+            overload.append(rec)
+        writer.add(node, rec)
+
     with RecordingWriter(mcap, mcap.with_suffix(".rrd"), meta) as writer:
-        run = run_shared_bus(loops, background, ber, bitrate=bitrate, seed=seed, on_telemetry=writer.add)
-    return _shared_summary(args, out, mcap, run, loops, "inproc", "virtual")
+        run = run_shared_bus(loops, DEFAULT_BACKGROUND, bitrate=args.bitrate, seed=args.seed, on_telemetry=record)
+    summary = {"recording": str(mcap), "bus": dict(run.stats), "loops": {}}
+    if overload:
+        summary["bus_overload"] = overload[0]["load"]
+        print(f"jitterloop run: warning: the bus is over capacity: {overload[0]['detail']}", file=sys.stderr)
+    for sc in loops:
+        log = run[sc.loop]
+        m = run_metrics(log, sc.preset)
+        injected = sc.profile().sequence(sc.n_samples, sc.seed)
+        mac = log.tau - injected[: log.tau.size]
+        summary["loops"][sc.loop] = {
+            "plant": sc.plant, "ise": m.ise, "diverged": m.diverged, "params": m.params,
+            # to the nanosecond (the bus's resolution): no -1.6e-12 ms residue of a zero delay
+            "mac_delay_mean_ms": round(float(np.nanmean(mac) * 1e3), 6) + 0.0,
+            "mac_delay_max_ms": round(float(np.nanmax(mac) * 1e3), 6) + 0.0,
+        }
+    (out / "run.json").write_text(json.dumps(summary, indent=1))
+    _emit(args, summary)
+    return 0
 
 
 def _shared_summary(args, out, mcap, run, loops, transport, clock) -> int:

@@ -6,11 +6,13 @@ the router authenticates every session by user name and password
 (``transport/auth/usrpwd``: a ``dictionary_file`` of ``user:password``
 lines on the router, ``user``/``password`` on each client; a session without
 valid credentials cannot connect at all) and applies an ``access_control``
-policy on ingress: only user ``sensor`` may ``put`` on the sample key
-``P/port/sensor/tx`` and only user ``controller`` on the actuation key
-``P/port/controller/tx`` (every other user is denied there; everything else is
-allowed, so clock, telemetry and liveliness traffic is unchanged). A denied
-put is dropped by the router: subscribers never see it.
+policy that denies by default: each login may publish exactly the keys its
+service publishes and subscribe to exactly the keys it reads
+(:func:`key_table`, the README's Protocol table): the clock's control plane
+only the coordinator publishes, each host only its own report and telemetry,
+only the recorder reads telemetry; wildcard puts, queries and keys outside
+the table are refused. A denied message is dropped by the router:
+subscribers never see it.
 
 Each service logs in under its own name. With one credentials file shared by
 every container, a compromised service could read another's password: give
@@ -32,6 +34,7 @@ writes it).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import secrets
@@ -42,15 +45,20 @@ from jitterloop.protocol.keys import LoopKeys
 from jitterloop.protocol.secoc import SecOC, load_key
 
 from jitterloop.services.loop.options import NodeOptions
+from jitterloop.services.loop.scenario import LINKS
 from jitterloop.services.runtime.checkpoint import NodeCheckpoint
-from jitterloop.services.runtime.distributed import make_factory, node_kinds
+from jitterloop.services.runtime.distributed import NODE_NAMES, make_factory, node_kinds
 
-__all__ = ["SecurityConfig", "acl_config", "router_cfg", "client_cfg", "read_credentials", "write_credentials",
-           "write_key_file", "secoc_from_config", "node_options", "configured_factory", "configured_checkpoint",
-           "PROTECTED_KEYS"]
+__all__ = ["SecurityConfig", "acl_config", "key_table", "COORDINATOR", "RECORDER", "router_cfg", "client_cfg",
+           "read_credentials", "write_credentials", "write_key_file", "secoc_from_config", "node_options",
+           "configured_factory", "configured_checkpoint", "PROTECTED_KEYS", "demo_secrets", "demo_warning",
+           "DEMO_LOGIN_DIGESTS", "DEMO_KEY_DIGEST"]
 
-#: ``(node, port)`` of each protected key and the only user that may put on it.
+#: ``(node, port)`` of the two frame keys toward the bus and the only user that may put on each (every
+#: other key has its one publisher too: :func:`key_table`).
 PROTECTED_KEYS = {("sensor", "tx"): "sensor", ("controller", "tx"): "controller"}
+#: The logins of the two services that are no node host.
+COORDINATOR, RECORDER = "coordinator", "recorder"
 
 
 @dataclass(frozen=True)
@@ -81,26 +89,175 @@ class SecurityConfig:
     checkpoint_dir: str | None = None
 
 
+def key_table(prefix: str) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
+    """Every key of the protocol with the logins that may publish and subscribe.
+
+    Parameters
+    ----------
+    prefix : str
+        The loop's key prefix.
+
+    Returns
+    -------
+    list of (key_expr, publishers, subscribers)
+        One row per key of the README's Protocol table: a port key for each
+        link (its source node publishes, its destination subscribes), each
+        node's telemetry (the node publishes, only the recorder subscribes),
+        the clock's control plane (only the coordinator publishes setup and
+        grants; each host publishes only its own report, which only the
+        coordinator reads). A subscriber's row holds the key expression it
+        declares (the coordinator and the recorder declare ``*`` over the
+        node chunk).
+
+    Examples
+    --------
+    >>> rows = {k: (p, s) for k, p, s in key_table("jl")}
+    >>> rows["jl/port/sensor/tx"]
+    (('sensor',), ('bus',))
+    >>> rows["jl/clock/setup"][0]
+    ('coordinator',)
+    """
+    keys = LoopKeys(prefix)
+    hosts = NODE_NAMES
+    rows: dict[str, tuple[set, set]] = {}
+
+    def add(key, pubs, subs):
+        p, s = rows.setdefault(key, (set(), set()))
+        p.update(pubs)
+        s.update(subs)
+
+    for link in LINKS:
+        src, dst = (part.strip() for part in link.split("->"))
+        (src_node, src_port), (dst_node, _) = src.split("."), dst.split(".")
+        add(keys.port(src_node, src_port), [src_node], [dst_node])
+    for node in hosts:
+        add(keys.telemetry(node), [node], [])
+        add(keys.grant_to(node), [COORDINATOR], [node])
+    add(keys.telemetry_all, [], [RECORDER])
+    add(keys.setup, [COORDINATOR], list(hosts) + [RECORDER])
+    add(keys.grant, [COORDINATOR], hosts)
+    for node in hosts + (RECORDER,):
+        add(keys.report(node), [node], [])
+    add(keys.report_all, [], [COORDINATOR])
+    return [(k, tuple(sorted(p)), tuple(sorted(s))) for k, (p, s) in sorted(rows.items())]
+
+
 def acl_config(prefix: str, users) -> dict:
-    """The router's ``access_control`` section for a loop under ``prefix``."""
+    """The router's ``access_control`` section for a loop under ``prefix``: deny by default.
+
+    Every login is allowed exactly what :func:`key_table` gives it: ``put``
+    (ingress) on the keys it publishes, ``declare_subscriber`` (ingress) on
+    the key expressions it subscribes to and the ``put`` s on them (egress),
+    its own liveliness token ``P/alive/{user}``. Everyone may see
+    subscriber declarations under the prefix (egress; a publisher learns
+    whether anyone listens), nothing else. Everything not allowed is denied:
+    another login's keys, wildcard puts (a put on ``P/port/sensor/*`` is not
+    included in any allowed key), queries, queryables, deletes and any key
+    outside the table. Zenoh allows a message when an allowed key expression
+    *includes* its key.
+
+    Parameters
+    ----------
+    prefix : str
+        The loop's key prefix.
+    users : iterable of str
+        Every login the router knows (the credentials file's user names);
+        one that is no service of the loop gets nothing.
+
+    Returns
+    -------
+    dict
+        ``{"enabled", "default_permission": "deny", "rules", "subjects", "policies"}``.
+    """
     users = sorted(set(users))
-    rules, subjects, policies = [], [], []
-    protected = dict(PROTECTED_KEYS)
-    for u in users:  # loops on a shared bus: each loop's sensor and controller own their keys
-        role = u.split("_", 1)[-1]
-        if "_" in u and role in ("sensor", "controller"):
-            protected[(u, "tx")] = u
-    for (node, port), owner in sorted(protected.items()):
-        others = [u for u in users if u != owner]
-        if not others:
-            continue
-        rid, sid = f"deny-put-{node}-{port}", f"not-{owner}"
-        rules.append({"id": rid, "permission": "deny", "flows": ["ingress"], "messages": ["put", "delete"],
-                      "key_exprs": [LoopKeys(prefix).port(node, port)]})
-        subjects.append({"id": sid, "usernames": others})
-        policies.append({"rules": [rid], "subjects": [sid]})
-    return {"enabled": True, "default_permission": "allow", "rules": rules, "subjects": subjects,
+    keys = LoopKeys(prefix)
+    pubs: dict[str, list[str]] = {u: [] for u in users}
+    subs: dict[str, list[str]] = {u: [] for u in users}
+    for key, publishers, subscribers in key_table(prefix):
+        for u in publishers:
+            if u in pubs:
+                pubs[u].append(key)
+        for u in subscribers:
+            if u in subs:
+                subs[u].append(key)
+    rules = [{"id": "see-subscribers", "permission": "allow", "flows": ["egress"],
+              "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_token"],
+              "key_exprs": [f"{prefix}/**"]}]
+    subjects, policies = [], []
+    for u in users:
+        mine = []
+        if pubs[u]:
+            mine.append({"id": f"put-{u}", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+                         "key_exprs": pubs[u]})
+        if subs[u]:
+            mine.append({"id": f"sub-{u}", "permission": "allow", "flows": ["ingress"],
+                         "messages": ["declare_subscriber"], "key_exprs": subs[u]})
+            mine.append({"id": f"recv-{u}", "permission": "allow", "flows": ["egress"], "messages": ["put"],
+                         "key_exprs": subs[u]})
+        if u in NODE_NAMES or u == RECORDER:
+            mine.append({"id": f"alive-{u}", "permission": "allow", "flows": ["ingress"],
+                         "messages": ["liveliness_token"], "key_exprs": [keys.alive(u)]})
+        rules.extend(mine)
+        subjects.append({"id": f"user-{u}", "usernames": [u]})
+        policies.append({"id": f"policy-{u}", "rules": ["see-subscribers"] + [r["id"] for r in mine],
+                         "subjects": [f"user-{u}"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
+
+
+#: sha256 (first 16 hex digits) of each ``user:password`` line of the DEMO logins published in
+#: ``compose/secrets/users.txt``: any of them in a credentials file means the demo logins are in use.
+DEMO_LOGIN_DIGESTS = frozenset(('0a370f81c99d6b67', '14fb9cf751fc29fd', '19b3971ab6af7016', '34b5005acf5603fe', '6aec858edda3ef45', '747e5ac971995eca', 'a2408780f392941c', 'b0df34d46a17eab0'))
+#: sha256 (first 16 hex digits) of the DEMO SecOC key published in ``compose/secrets/jitterloop.key`` (lower-case hex).
+DEMO_KEY_DIGEST = 'ad20ad662a577a4a'
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def demo_secrets(security: SecurityConfig) -> list[str]:
+    """The configured secret files that hold the published DEMO secrets (empty when none).
+
+    A credentials file counts when any of its ``user:password`` lines is a
+    demo login (a per-service file cut from the demo file too), a key file
+    when its key is the demo key. Anyone who read the project's repository
+    knows these: every service says so at start-up.
+
+    Parameters
+    ----------
+    security : SecurityConfig
+
+    Returns
+    -------
+    list of str
+        ``"credentials FILE"`` and/or ``"SecOC key FILE"``.
+    """
+    found = []
+    if security.credentials:
+        try:
+            lines = [ln.strip() for ln in Path(security.credentials).read_text().splitlines()]
+        except OSError:
+            lines = []
+        if any(_digest(ln) in DEMO_LOGIN_DIGESTS for ln in lines if ln and not ln.startswith("#")):
+            found.append(f"credentials {security.credentials}")
+    if security.key_file:
+        try:
+            key = "".join(Path(security.key_file).read_text().split()).lower()
+        except OSError:
+            key = ""
+        if _digest(key) == DEMO_KEY_DIGEST:
+            found.append(f"SecOC key {security.key_file}")
+    return found
+
+
+def demo_warning(service: str, security: SecurityConfig) -> str | None:
+    """The start-up line a service logs when demo secrets are in use (``None`` otherwise)."""
+    found = demo_secrets(security)
+    if not found:
+        return None
+    return (f"{service}: WARNING: DEMO secrets in use ({', '.join(found)}): published with the project, so anyone "
+            "can log in and forge frames; make your own with `jitterloop keygen --replace-demo DIR`")
 
 
 def read_credentials(path) -> dict[str, str]:

@@ -11,9 +11,10 @@
 * ``config/jitterloop.toml``: the one service configuration every container
   reads (mounted read-only at ``/config``): ``run.scenario_file`` names
   ``config/scenario.toml``, the scenario as jitterloop writes it;
-* ``config/secrets/users.txt``: a fresh login for every service (the router's
-  access control lets only each loop's sensor and controller put their
-  frames). SecOC stays off (``jitterloop keygen`` and ``[security]`` turn it on).
+* ``config/secrets/users.txt``: a fresh login for every service of a single
+  loop. Several loops on one bus run without logins: the router's
+  deny-by-default access control knows the keys of the paper's one loop only.
+  SecOC stays off (``jitterloop keygen`` and ``[security]`` turn it on).
 
 ``jitterloop compose --scenario FILE --out DIR`` runs it; ``docker compose -f
 DIR/compose.yaml up --abort-on-container-exit --exit-code-from coordinator``
@@ -47,9 +48,7 @@ cfg = [
 clock = "{clock}"
 scenario_file = "scenario.toml"
 
-[security]
-credentials = "secrets/users.txt"
-
+{security}
 [recorder]
 out = "/recordings"
 '''
@@ -76,8 +75,12 @@ def write_compose(sf: ScenarioFile, out, build_context: str = ".", clock: str = 
     (cfg / "secrets").mkdir(parents=True, exist_ok=True)
     nodes = compose_services(sf)
     (cfg / "scenario.toml").write_text(scenario_toml(sf.loops, sf.name))
-    (cfg / "jitterloop.toml").write_text(_CONFIG.format(clock=clock))
-    write_credentials(cfg / "secrets" / "users.txt", nodes + ("recorder", "coordinator", "router"))
+    # logins only for the paper's one loop: the router's deny-by-default access control knows its keys only
+    shared = len(sf.loops) > 1
+    security = "" if shared else '[security]\ncredentials = "secrets/users.txt"\n'
+    (cfg / "jitterloop.toml").write_text(_CONFIG.format(clock=clock, security=security))
+    if not shared:
+        write_credentials(cfg / "secrets" / "users.txt", nodes + ("recorder", "coordinator", "router"))
     lines = [f"# jitterloop compose project for scenario {sf.name!r} ({len(sf.loops)} loop(s), {len(nodes)} node "
              "containers), written by jitterloop compose.",
              "#   docker compose up --build --abort-on-container-exit --exit-code-from coordinator", "",

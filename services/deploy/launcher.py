@@ -100,14 +100,17 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
     if shared_file is not None:
         topo = shared_topology(load_scenario_file(shared_file).loops)
     children = topo.names + ("recorder",)
-    users = write_credentials(workdir / f"users-{tag}.txt", children + ("coordinator",))
+    # the router's deny-by-default access control knows the keys of the paper's one loop only: several loops
+    # on one bus run without logins (access control for them is not done)
+    users = None if shared_file is not None else write_credentials(workdir / f"users-{tag}.txt",
+                                                                   children + ("coordinator",))
     config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users, can_mirror,
                                   shared_file)
     keys = LoopKeys(prefix)
     logs = [workdir / f"{tag}-{name}.log" for name in children]
     procs: list[subprocess.Popen] = []
     router = SessionOptions(mode="router", listen=(endpoint,),
-                            cfg=router_cfg(SecurityConfig(credentials=str(users)), prefix))
+                            cfg=router_cfg(SecurityConfig(credentials=str(users)) if users else SecurityConfig(), prefix))
     with zenoh.open(zenoh_config(router)) as session:
         coord = Coordinator(session, keys, topo.kinds, topo.links, observers=("recorder",))
         try:

@@ -11,6 +11,7 @@ wall-clock run) and tells every service to exit at the end.
 from __future__ import annotations
 
 import queue
+import re
 import sys
 import time
 import uuid
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory, node_options
+from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory, demo_warning, node_options
 from jitterloop.services.nodes.controller import ControllerConfig
 from jitterloop.services.runtime.checkpoint import NodeCheckpoint
 from jitterloop.services.runtime.distributed import Topology, make_shared_factory, shared_topology, single_loop_topology
@@ -27,13 +28,42 @@ from jitterloop.services.loop.scenario_file import scenario_toml
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.router import run_router
 from jitterloop.services.deploy.service_config import ServiceConfig
-from jitterloop.services.runtime.wire import dumps, loads
+from jitterloop.services.runtime.wire import WireError, check_control, check_telemetry, dumps, parse_object
 from jitterloop.services.runtime.zenoh_config import zenoh_config
-from jitterloop.services.runtime.zenoh_runtime import Coordinator, NodeHost, wait_matching
+from jitterloop.services.runtime.zenoh_runtime import Coordinator, DropCounter, NodeHost, wait_matching
 from jitterloop.protocol.keys import LoopKeys
 
-__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata", "plant_model_metadata",
-           "shared_recording_metadata", "topology_of"]
+__all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata",
+           "safe_recording_stem", "plant_model_metadata", "shared_recording_metadata", "topology_of"]
+
+#: Telemetry envelopes waiting to be written at most (a run sends a few hundred): beyond it they are dropped and
+#: counted (``queue_full``), so a flood cannot take the recorder's memory.
+RECORDER_QUEUE_LIMIT = 100_000
+#: Telemetry envelopes the recorder keeps for runs whose setup has not come yet (oldest dropped beyond it).
+EARLY_LIMIT = 1000
+#: A recording's file stem: one path chunk of letters, digits, '.', '_', '-', starting with a letter or digit.
+_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
+
+
+def safe_recording_stem(name, run: int) -> tuple[str, bool]:
+    """The file stem a recording may use, and whether ``name`` was refused.
+
+    A name from the network never leaves the output folder: anything but
+    one plain chunk (a ``/``, ``..``, an absolute path, a leading dot, a
+    control character, more than 128 characters) falls back to
+    ``run{run:04d}``.
+
+    Examples
+    --------
+    >>> safe_recording_stem("run0003-first-ref-m1-s0", 3)
+    ('run0003-first-ref-m1-s0', False)
+    >>> safe_recording_stem("../../../x/evil", 3)
+    ('run0003', True)
+    """
+    if isinstance(name, str) and _STEM.fullmatch(name) and ".." not in name:
+        return name, False
+    return f"run{run:04d}", name is not None
+
 
 
 def recording_name(run: int, scenario: Scenario) -> str:
@@ -117,12 +147,20 @@ class RecorderService:
             except OSError:
                 self._config_text = None
         self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.drops = DropCounter("recorder")
+        self.queue_full = 0
         self._subs = [
-            session.declare_subscriber(keys.telemetry_all, lambda s: self._q.put(("tel", s.payload.to_bytes()))),
-            session.declare_subscriber(keys.setup, lambda s: self._q.put(("ctl", s.payload.to_bytes()))),
+            session.declare_subscriber(keys.telemetry_all, self._on_tel),
+            session.declare_subscriber(keys.setup, lambda s: self._q.put(("ctl", str(s.key_expr), s.payload.to_bytes()))),
         ]
         self._report = session.declare_publisher(keys.report("recorder"))
         self._token = session.liveliness().declare_token(keys.alive("recorder"))
+
+    def _on_tel(self, sample) -> None:
+        if self._q.qsize() >= RECORDER_QUEUE_LIMIT:  # bounded: a flood cannot take the memory
+            self.queue_full += 1
+            return
+        self._q.put(("tel", str(sample.key_expr), sample.payload.to_bytes()))
 
     def wait_ready(self, timeout: float = 30.0) -> None:
         wait_matching([self._report], time.monotonic() + timeout, "recorder")
@@ -136,24 +174,54 @@ class RecorderService:
         self._token.undeclare()
 
     def _open(self, setup: dict) -> tuple[RecordingWriter, dict]:
+        # first: a setup no scenario comes from opens nothing
+        scenario = Scenario(**setup["scenario"]) if "loops" not in setup else None
         self.out.mkdir(parents=True, exist_ok=True)
-        stem = setup.get("recording") or f"run{setup['run']:04d}"
+        stem, refused = safe_recording_stem(setup.get("recording"), setup["run"])
+        if refused:
+            self.drops.count("recording_name", f"run {setup['run']}: {setup.get('recording')!r} is no plain file "
+                                               f"name inside {self.out}: recorded as {stem}")
         for attempt in range(1000):
             name = stem if attempt == 0 else f"{stem}.{attempt}"
             mcap, rrd = self.out / f"{name}.mcap", self.out / f"{name}.rrd"
             if not mcap.exists() and not rrd.exists():
                 break
+        if mcap.resolve().parent != self.out.resolve():  # a symlinked name: still never outside the folder
+            raise ValueError(f"recording {name!r} would leave {self.out}")
         if "loops" in setup:  # several loops on one bus
             meta = shared_recording_metadata([Scenario(**d) for d in setup["loops"]], setup["run"],
                                              setup.get("clock", "virtual"), setup.get("speed", 1.0))
         else:
-            scenario = Scenario(**setup["scenario"])
             meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
         extra = {"config/services.toml": ("application/toml", self._config_text)} if self._config_text else None
         return RecordingWriter(mcap, rrd, meta, attachments=extra), {"mcap": str(mcap), "rrd": str(rrd)}
 
+    def _storage_fault(self, writer, run, paths: dict, exc: OSError) -> None:
+        """A write failed (``ENOSPC``, ``EIO``...): close what can be closed, say so, tell the coordinator.
+
+        The file keeps every chunk written before the failure (it reads back
+        with a warning up to its last complete chunk); the coordinator gets an
+        ``error`` report at once and ends the campaign with this message.
+        """
+        where = paths.get("mcap", str(self.out))
+        msg = (f"recorder: writing {where} failed ({exc.strerror or exc}): the recording of run {run} stopped "
+               "here; the file keeps what was written before")
+        print(msg, file=sys.stderr, flush=True)
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception:  # noqa: BLE001 - the disk is gone: what is on it stays readable
+                pass
+        self._report.put(dumps({"op": "error", "node": "recorder", "run": run, "error": msg}))
+        return None
+
     def serve(self) -> None:
-        """Record runs until the coordinator says ``exit``."""
+        """Record runs until the coordinator says ``exit``.
+
+        A write that fails (a full disk) stops the current run's recording
+        cleanly and is reported at once (:meth:`_storage_fault`); the
+        recorder goes on serving, so ``exit`` still ends it.
+        """
         self._report.put(dumps({"op": "hello", "node": "recorder"}))
         writer = None
         paths: dict = {}
@@ -167,7 +235,11 @@ class RecorderService:
         def add(m: dict) -> None:
             nonlocal count
             for rec in m["recs"]:
-                writer.add(m["node"], rec)
+                try:
+                    writer.add(m["node"], rec)
+                except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+                    self.drops.count("record", f"{m['node']}: {exc!r}")
+                    continue
                 if self._mirror is not None:
                     self._mirror(m["node"], rec)
             count += len(m["recs"])
@@ -176,53 +248,74 @@ class RecorderService:
                 got[m["inst"]] = got.get(m["inst"], 0) + len(m["recs"])
 
         while True:
-            kind, payload = self._q.get()
-            msg = loads(payload)
-            if kind == "tel":
-                if run is not None and msg.get("run") == run and writer is not None:
-                    add(msg)
-                elif run is None or msg.get("run", -1) > run:
-                    early.append(msg)  # telemetry that overtook its run's setup
-            else:
-                op = msg.get("op")
-                if msg.get("only") not in (None, "recorder"):
-                    continue  # a rejoin message for another host
-                if op == "exit":
-                    if writer is not None:
-                        writer.close()
-                    return
-                if op == "setup":
-                    if msg["run"] == run and msg.get("only") == "recorder":
-                        # a repeated rejoin setup (our ready was not seen): same file, answer again
+            kind, key, payload = self._q.get()
+            try:
+                msg = parse_object(payload)
+                msg = check_telemetry(msg, key.rsplit("/", 1)[-1]) if kind == "tel" else check_control(msg)
+            except WireError as exc:
+                self.drops.count(f"{kind}_{exc.reason}", f"{key}: {exc}")
+                continue
+            try:
+                if kind == "tel":
+                    if run is not None and msg.get("run") == run and writer is not None:
+                        add(msg)
+                    elif run is None or msg.get("run", -1) > run:
+                        early.append(msg)  # telemetry that overtook its run's setup
+                        if len(early) > EARLY_LIMIT:  # bounded: a flood of future runs' telemetry cannot grow it
+                            early.pop(0)
+                            self.drops.count("tel_early_overflow", f"more than {EARLY_LIMIT} envelopes ahead of their setup")
+                else:
+                    op = msg.get("op")
+                    if msg.get("only") not in (None, "recorder"):
+                        continue  # a rejoin message for another host
+                    if op == "exit":
+                        if writer is not None:
+                            try:
+                                writer.close()
+                            except OSError as exc:
+                                self._storage_fault(None, run, paths, exc)
+                        return
+                    if op == "setup":
+                        if msg["run"] == run and msg.get("only") == "recorder":
+                            # a repeated rejoin setup (our ready was not seen): same file, answer again
+                            self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
+                            continue
+                        try:
+                            new = self._open(msg)
+                        except (TypeError, ValueError, KeyError) as exc:  # no scenario a run can come from
+                            self.drops.count("ctl_setup", repr(exc))
+                            self._report.put(dumps({"op": "refused", "node": "recorder", "run": msg["run"],
+                                                    "error": repr(exc)[:300]}))
+                            continue
+                        if writer is not None:
+                            writer.close()
+                        run, count, flush, ends, got = msg["run"], 0, None, {}, {}
+                        writer, paths = new
+                        for m in [m for m in early if m.get("run") == run]:
+                            add(m)
+                        early = [m for m in early if m.get("run", -1) > run]
                         self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
-                        continue
-                    if writer is not None:
-                        writer.close()
-                    run, count, flush, ends, got = msg["run"], 0, None, {}, {}
-                    writer, paths = self._open(msg)
-                    for m in [m for m in early if m.get("run") == run]:
-                        add(m)
-                    early = [m for m in early if m.get("run", -1) > run]
-                    self._report.put(dumps({"op": "ready", "node": "recorder", "run": run}))
-                elif op == "flush" and msg.get("run") == run:
-                    flush = msg.get("ends")
-                    if flush is None:  # a count only: wait for that many records
-                        flush = {None: int(msg["expected"])}
-            if flush is not None and writer is not None and all(
-                    (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
-                # records the hosts sent in this run that this file does not hold: lost in transit, or sent
-                # before this recorder started (a restart: they are in the earlier file)
-                missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
-                if missing:
-                    line = f"run {run}: {missing} telemetry record(s) of this run are not in {paths.get('mcap')}"
-                    print(f"recorder: {line}", file=sys.stderr, flush=True)
-                    writer.log("recorder", "WARNING", line)  # and in the file's own log
-                writer.close()
-                writer = None
-                mirrored = {} if self._mirror is None else {"mirrored": self._mirror.sent, "mirror_failed": self._mirror.failed}
-                self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
-                                        "missing": missing, **mirrored, **paths}))
-                flush = None
+                    elif op == "flush" and msg.get("run") == run:
+                        flush = msg.get("ends")
+                        if flush is None:  # a count only: wait for that many records
+                            flush = {None: int(msg["expected"])}
+                if flush is not None and writer is not None and all(
+                        (count if inst is None else ends.get(inst, 0)) >= n for inst, n in flush.items()):
+                    # records the hosts sent in this run that this file does not hold: lost in transit, or sent
+                    # before this recorder started (a restart: they are in the earlier file)
+                    missing = sum(max(0, ends.get(i, 0) - got.get(i, 0)) for i in flush if i is not None)
+                    if missing:
+                        line = f"run {run}: {missing} telemetry record(s) of this run are not in {paths.get('mcap')}"
+                        print(f"recorder: {line}", file=sys.stderr, flush=True)
+                        writer.log("recorder", "WARNING", line)  # and in the file's own log
+                    writer.close()
+                    writer = None
+                    mirrored = {} if self._mirror is None else {"mirrored": self._mirror.sent, "mirror_failed": self._mirror.failed}
+                    self._report.put(dumps({"op": "recorded", "node": "recorder", "run": run, "records": count,
+                                            "missing": missing, **mirrored, **paths}))
+                    flush = None
+            except OSError as exc:  # a full disk, a failed write: stop this run's recording cleanly
+                writer, flush = self._storage_fault(writer, run, paths, exc), None
 
 
 def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, speed: float, on_run=None,
@@ -258,9 +351,16 @@ def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, spee
 
 
 def run_service(name: str, config: ServiceConfig) -> int:
-    """Open the service's session and serve until told to exit."""
+    """Open the service's session and serve until told to exit.
+
+    Logs one line on stderr at start-up when the configuration uses the
+    published DEMO secrets (:func:`jitterloop.services.deploy.access_control.demo_warning`).
+    """
     if name == "router":
-        return run_router(config)
+        return run_router(config)  # says it too
+    warning = demo_warning(name, config.security)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
     keys = LoopKeys(config.prefix)
     topo = topology_of(config)
     with zenoh.open(zenoh_config(config.session_options(name))) as session:
@@ -303,6 +403,9 @@ def run_service(name: str, config: ServiceConfig) -> int:
                     paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
                                          on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
                 print(f"coordinator: {len(paths)} runs recorded under {config.out}", flush=True)
+            except RuntimeError as exc:  # a service failed (a full disk at the recorder...) or the run stalled
+                print(f"coordinator: campaign stopped: {exc}", file=sys.stderr, flush=True)
+                return 1
             finally:
                 coord.exit()
                 coord.close()

@@ -89,3 +89,40 @@ def test_the_quickstart_form_runs_with_its_default_relative_output_folder(tmp_pa
     (run_dir,) = (tmp_path / "runs").iterdir()
     rows = json.loads((run_dir / "report.json").read_text())["runs"]
     assert len(rows) == 16 and all((run_dir / row["recording"]).is_file() for row in rows)
+
+
+def test_in_process_rows_are_the_same_on_ray(tmp_path):
+    local = reproduce(1, tmp_path / "local", jobs=1, progress=False, transport="inproc", record=False)
+    ray = reproduce(1, tmp_path / "ray", jobs=2, progress=False, transport="inproc", record=False, engine="ray")
+    assert ray["runs"] == local["runs"]
+    assert (tmp_path / "ray" / "report.json").read_bytes() == (tmp_path / "local" / "report.json").read_bytes()
+    with pytest.raises(ValueError, match="only with --transport inproc"):
+        reproduce(1, tmp_path / "z", transport="zenoh", engine="ray")
+
+
+def test_the_batch_path_prints_the_same_tables(tmp_path):
+    node = reproduce(2, tmp_path / "node", jobs=1, progress=False, transport="inproc", record=False)
+    batch = reproduce(2, tmp_path / "batch", jobs=1, progress=False, transport="inproc", record=False, path="batch")
+    assert batch["summary_text"] == node["summary_text"]
+    for a, b in zip(batch["runs"], node["runs"]):
+        assert a["diverged"] == b["diverged"] and a["singular_designs"] == b["singular_designs"]
+        if not b["diverged"]:
+            assert a["ise"] == pytest.approx(b["ise"], rel=1e-9)
+    with pytest.raises(ValueError, match="--no-record"):
+        reproduce(1, tmp_path / "rec", transport="inproc", record=True, path="batch")
+
+
+def test_the_command_line_takes_the_batch_path_when_nothing_is_recorded(tmp_path):
+    """``--no-record`` in process defaults to the batch path; recorded runs keep the node path."""
+    import json
+
+    from jitterloop.services.cli import main
+
+    assert main(["reproduce", "--seeds", "1", "--transport", "inproc", "--no-record", "--quiet", "--no-report",
+                 "--jobs", "1", "--out", str(tmp_path / "a")]) == 0
+    assert json.loads((tmp_path / "a" / "report.json").read_text())["config"]["path"] == "batch"
+    assert main(["reproduce", "--seeds", "1", "--transport", "inproc", "--no-record", "--path", "node", "--quiet",
+                 "--no-report", "--jobs", "1", "--out", str(tmp_path / "b")]) == 0
+    assert "path" not in json.loads((tmp_path / "b" / "report.json").read_text())["config"]
+    assert main(["reproduce", "--seeds", "1", "--transport", "inproc", "--path", "batch", "--out",
+                 str(tmp_path / "c")]) == 2
