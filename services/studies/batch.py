@@ -32,6 +32,8 @@ returns has the controller's and the actuator's signals only).
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import math
 
 import numpy as np
@@ -58,7 +60,7 @@ _TRACE_MAX = 1e4
 
 def batch_key(scenario: Scenario) -> tuple:
     """What runs of one lock-step batch share: every field but the seed."""
-    d = scenario.to_dict()
+    d = asdict(scenario)  # tuples, hashable (to_dict gives JSON's lists)
     d.pop("seed")
     return tuple(sorted(d.items()))
 
