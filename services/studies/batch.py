@@ -34,13 +34,11 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
-import math
 
 import numpy as np
 
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
 from jitterloop.plant.discretize import _modal
-from jitterloop.plant.rls import FORGETTING_FACTOR
 from jitterloop.protocol.bit_timing import BitTiming
 from jitterloop.protocol.codec import SIGNAL_MAX, SIGNAL_MIN, SIGNAL_SCALE
 from jitterloop.services.loop.scenario import Scenario, build_loop
