@@ -34,7 +34,6 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
-
 import numpy as np
 
 from jitterloop.analysis.runlog import RunLog, runlog_from_telemetry
