@@ -24,7 +24,7 @@ from jitterloop.services.cli.common import (
 from jitterloop.plant.delays import DELAY_PROFILES, profiles_help
 from jitterloop.plant.paper import N_SAMPLES
 
-__all__ = ["register", "BITRATES", "summary_text"]
+__all__ = ["register", "BITRATES", "summary_text", "scenario_loops"]
 
 #: :data:`jitterloop.protocol.bit_timing.VALID_BITRATES` (bit/s), without importing the protocol package at
 #: start-up (a test keeps them equal).
@@ -100,6 +100,14 @@ def _cmd_run(args) -> int:
 
     if not (math.isfinite(args.speed) and args.speed > 0):
         raise CliError(f"--speed: expected a finite number > 0, got {args.speed}")
+    if args.scenario is not None:
+        loops = scenario_loops(args)  # validated: a bad file fails here, before any service starts
+        if args.can_input or args.can_mirror:
+            raise CliError("--can-mirror/--can-input: not with --scenario")
+        if len(loops) > 1:
+            return _run_shared_bus(args, loops)
+        return _run_one(args, loops[0])
+    _fill_defaults(args)
     if args.delay == "file" and not args.delay_file:
         raise CliError("--delay file needs --delay-file CSV")
     if args.delay_file and not Path(args.delay_file).is_file():
@@ -122,6 +130,53 @@ def _cmd_run(args) -> int:
         check_scenario(scenario)  # a bad field fails here, before any service starts
     except ValueError as exc:
         raise CliError(_option(str(exc))) from None
+    return _run_one(args, scenario)
+
+
+#: The command line's defaults when no --scenario gives the values (None in the parser, so that
+#: --scenario can tell an option given from one left out).
+DEFAULTS = {"plant": "first", "delay": "ref", "model": 1, "seed": 0, "samples": N_SAMPLES, "bitrate": 500_000}
+
+
+def _fill_defaults(args) -> None:
+    for k, v in DEFAULTS.items():
+        if getattr(args, k, None) is None:
+            setattr(args, k, v)
+
+
+def scenario_loops(args) -> tuple:
+    """The loops of ``--scenario FILE``, with ``--delay``, ``--model``, ``--seed``, ``--samples``, ``--bitrate``
+    given on the command line replacing the file's; validated (a :class:`ScenarioError` names the field)."""
+    from dataclasses import replace
+
+    from jitterloop.services.loop.scenario_file import validate_loops
+    from jitterloop.services.studies.scenarios import load_scenario
+
+    if getattr(args, "plant", None) is not None:
+        raise CliError("--plant: the plant comes from --scenario (give one or the other)")
+    sf = load_scenario(args.scenario)
+    over = {k: v for k, v in (("delay", getattr(args, "delay", None)), ("model", getattr(args, "model", None)),
+                              ("seed", getattr(args, "seed", None)), ("n_samples", getattr(args, "samples", None)),
+                              ("bitrate", getattr(args, "bitrate", None)),
+                              ("delay_file", getattr(args, "delay_file", None))) if v is not None}
+    if "delay" in over:  # another profile: the file's profile parameters and delays do not carry over
+        over.update(delay_params=(), delay_values=None)
+    loops = tuple(replace(sc, **over) for sc in sf.loops) if over else sf.loops
+    if over:
+        validate_loops(loops, f"{args.scenario} (with the command line's {', '.join(k for k in over if k not in ('delay_params', 'delay_values'))})")
+    return loops
+
+
+def _run_one(args, scenario) -> int:
+    import json
+
+    from jitterloop.analysis.completeness import run_completeness
+    from jitterloop.analysis.metrics import run_metrics
+    from jitterloop.analysis.recording import read_recording, runlogs
+
+    from jitterloop.analysis.timing import wall_clock_timing
+    from jitterloop.services.deploy.launcher import run_stacks
+
     out = fresh_dir(args.out or default_out("run"))
     sim = scenario.n_samples * scenario.period
     if args.clock == "wall":
@@ -129,7 +184,8 @@ def _cmd_run(args) -> int:
     from jitterloop.services.deploy.launcher import CHILD_SERVICES
 
     _progress(f"starting {len(CHILD_SERVICES)} service processes ({', '.join(CHILD_SERVICES)}) and a router; "
-              f"{scenario.n_samples} samples of the {scenario.plant}-order loop, {args.clock} clock")
+              f"{scenario.n_samples} samples of the {scenario.plant}{'' if scenario.custom else '-order'} loop, "
+              f"{args.clock} clock")
     t0 = time.perf_counter()
     done = run_stacks([scenario], out / "recordings", out / "services", jobs=1, clock=args.clock, speed=args.speed,
                       can_mirror=args.can_mirror, on_run=lambda i, sc, rec: _progress(f"run recorded in {time.perf_counter() - t0:.1f} s: "
@@ -233,8 +289,11 @@ def _option(msg: str) -> str:
     return f"{_OPTIONS.get(field, field)}: {what}"
 
 
-def _run_shared_bus(args) -> int:
+def _run_shared_bus(args, loops=None) -> int:
     import json
+
+    from jitterloop.services.loop.scenario import background_sources
+    from jitterloop.services.loop.scenario_file import scenario_toml
 
     from jitterloop.services.loop.checks import check_scenario
 
@@ -247,8 +306,14 @@ def _run_shared_bus(args) -> int:
     from jitterloop.services.deploy.service import recording_metadata
     from jitterloop.services.studies.shared_bus import DEFAULT_BACKGROUND, run_shared_bus
 
+    if loops is not None:  # a scenario file: Zenoh services, each node its own process
+        out = fresh_dir(args.out or default_out("run"))
+        _progress(f"{len(loops)} loops on one bus: starting {1 + 4 * len(loops)} node processes, the recorder and a "
+                  f"router, {args.clock} clock")
+        mcap, run = _shared_over_zenoh(loops, args, out)
+        return _shared_summary(args, out, mcap, run, loops, "zenoh", args.clock)
     if args.clock != "virtual":
-        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall)")
+        raise CliError("--shared-bus runs in process on the virtual clock (drop --clock wall, or give --scenario)")
     loops = [Scenario("first", args.delay, args.model, args.seed, n_samples=args.samples, loop="l1",
                       bitrate=args.bitrate, delay_file=args.delay_file),
              Scenario("second", args.delay, args.model, args.seed, n_samples=args.samples, loop="l2",
@@ -264,6 +329,7 @@ def _run_shared_bus(args) -> int:
     meta = recording_metadata(loops[0], 0, "virtual", 1.0)
     meta["loops"] = {sc.loop: {"plant": sc.plant, "h": sc.period, "order": sc.preset.plant.order,
                                "scenario": sc.to_dict(), "delay_profile": sc.profile().spec()} for sc in loops}
+    meta["scenario_file"] = scenario_toml(loops)
     mcap = out / "recordings" / "shared-bus.mcap"
     overload = []
 
@@ -294,6 +360,58 @@ def _run_shared_bus(args) -> int:
     return 0
 
 
+def _shared_summary(args, out, mcap, run, loops, transport, clock) -> int:
+    import json
+
+    import numpy as np
+
+    from jitterloop.analysis.metrics import run_metrics
+
+    summary = {"recording": str(mcap), "transport": transport, "clock": clock, "bus": dict(run.stats), "loops": {}}
+    for sc in loops:
+        log = run[sc.loop]
+        m = run_metrics(log, sc.preset)
+        injected = sc.profile().sequence(sc.n_samples, sc.seed)
+        mac = log.tau - injected[: log.tau.size]
+        summary["loops"][sc.loop] = {
+            "plant": sc.plant, "ise": m.ise, "diverged": m.diverged, "params": m.params,
+            # to the nanosecond (the bus's resolution): no -1.6e-12 ms residue of a zero delay
+            "mac_delay_mean_ms": round(float(np.nanmean(mac) * 1e3), 6) + 0.0,
+            "mac_delay_max_ms": round(float(np.nanmax(mac) * 1e3), 6) + 0.0,
+        }
+    (out / "run.json").write_text(json.dumps(summary, indent=1))
+    _emit(args, summary)
+    return 0
+
+
+def _shared_over_zenoh(loops, args, out):
+    """Several loops on one bus as Zenoh services, one process a node (the bus, four a loop) and the recorder:
+    the recording's path and a SharedBusRun read back from it."""
+    from types import MappingProxyType
+
+    from jitterloop.analysis.recording import read_recording
+    from jitterloop.analysis.runlog import runlog_from_telemetry
+    from jitterloop.services.deploy.launcher import run_stack
+    from jitterloop.services.loop.scenario_file import scenario_toml
+    from jitterloop.services.studies.shared_bus import SharedBusRun
+
+    loops = tuple(loops)
+    (out / "services").mkdir(parents=True, exist_ok=True)
+    shared_file = out / "services" / "scenario.toml"  # the loops as the hosts build them (options applied)
+    shared_file.write_text(scenario_toml(loops))
+    res = run_stack([(0, loops)], out / "recordings", out / "services", "shared", args.clock, args.speed,
+                    shared_file=shared_file)
+    mcap = Path(res.runs[0][2]["mcap"])
+    tel = read_recording(mcap).records
+    logs = {sc.loop: runlog_from_telemetry([(n, r) for n, r in tel if n.startswith(f"{sc.loop}_")], h=sc.period)
+            for sc in loops}
+    bus = tuple(r for n, r in tel if n == "bus")
+    frames = [r for r in bus if r.get("ch") == "bus"]
+    stats = {"delivered": len(frames), "errors": sum(1 for r in bus if r.get("ch") == "bus_error")}
+    return mcap, SharedBusRun(MappingProxyType(logs), bus, MappingProxyType(stats),
+                              max(sc.n_samples * sc.period for sc in loops))
+
+
 def register(subparsers) -> None:
     """Add ``jitterloop run``."""
     p = subparsers.add_parser(
@@ -306,14 +424,18 @@ def register(subparsers) -> None:
             "frame-delivery error (p50/p99, wall-clock ms). Writes OUT/recordings/*.mcap|.rrd and OUT/run.json."
         ),
     )
-    p.add_argument("--plant", choices=("first", "second"), default="first", help="plant preset (default first)")
-    p.add_argument("--delay", default="ref", choices=tuple(DELAY_PROFILES), metavar="PROFILE",
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="a scenario file (docs/scenarios.md) or the name of a shipped one (dc-motor, servo...): "
+                        "any plant, controller, delay and network, one loop or several on one bus (one process a "
+                        "node); the options below, when given, replace the file's")
+    p.add_argument("--plant", choices=("first", "second"), default=None, help="plant preset (default first)")
+    p.add_argument("--delay", default=None, choices=tuple(DELAY_PROFILES), metavar="PROFILE",
                    help="delay profile (default ref): " + profiles_help())
     p.add_argument("--delay-file", default=None, help="CSV with a 'tau' column (seconds) for --delay file")
-    p.add_argument("--model", type=int, choices=(1, 2), default=1, help="1: ignores the delay; 2: fractional dead-time")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the delay sequence (default 0)")
-    p.add_argument("--samples", type=positive_int, default=N_SAMPLES, help=f"number of samples (default {N_SAMPLES})")
-    p.add_argument("--bitrate", type=int, default=500_000, choices=BITRATES, metavar="BITS",
+    p.add_argument("--model", type=int, choices=(1, 2), default=None, help="1 (default): ignores the delay; 2: fractional dead-time")
+    p.add_argument("--seed", type=nonnegative_int, default=None, help="seed of the delay sequence (default 0)")
+    p.add_argument("--samples", type=positive_int, default=None, help=f"number of samples (default {N_SAMPLES})")
+    p.add_argument("--bitrate", type=int, default=None, choices=BITRATES, metavar="BITS",
                    help="CAN bitrate: 125000, 250000, 500000 (default) or 1000000")
     p.add_argument("--clock", choices=("virtual", "wall"), default="virtual", help="virtual (default) or wall")
     p.add_argument("--speed", type=positive_float, default=1.0,

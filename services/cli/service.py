@@ -16,7 +16,13 @@ def _cmd_service(args) -> int:
     from jitterloop.services.deploy.service import run_service
     from jitterloop.services.deploy.service_config import load_service_config
 
-    config = load_service_config(args.config, service=args.name)
+    from jitterloop.services.deploy.service_config import SERVICES, is_service_name
+
+    if not is_service_name(args.name):
+        raise ValueError(f"unknown service {args.name!r}; valid: {', '.join(SERVICES)}, or lN_sensor, lN_controller, "
+                         "lN_actuator, lN_plant for the loops of a shared bus")
+    role = args.name if args.name in SERVICES else args.name.rsplit("_", 1)[1]  # l1_sensor holds what a sensor holds
+    config = load_service_config(args.config, service=role)
     return run_service(args.name, config)
 
 
@@ -31,6 +37,7 @@ def register(subparsers) -> None:
             "coordinator ends the campaign; the coordinator runs the file's [run] scenarios."
         ),
     )
-    p.add_argument("name", choices=SERVICE_NAMES, help="which service")
+    p.add_argument("name", metavar="NAME", help=f"which service: {', '.join(SERVICE_NAMES)}, or the node of a loop on a "
+                                               "shared bus (l1_sensor, l2_plant...)")
     p.add_argument("--config", required=True, type=Path, help="service configuration file (TOML)")
     p.set_defaults(func=_cmd_service)

@@ -19,10 +19,12 @@ from pathlib import Path
 
 import zenoh
 
-from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory, demo_warning
+from jitterloop.services.deploy.access_control import configured_checkpoint, configured_factory, demo_warning, node_options
 from jitterloop.services.nodes.controller import ControllerConfig
-from jitterloop.services.runtime.distributed import NODE_NAMES, node_kinds, node_ports, scenario_setup
-from jitterloop.services.loop.scenario import LINKS, Scenario
+from jitterloop.services.runtime.checkpoint import NodeCheckpoint
+from jitterloop.services.runtime.distributed import Topology, make_shared_factory, shared_topology, single_loop_topology
+from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.loop.scenario_file import scenario_toml
 from jitterloop.services.runtime.recording import RecordingWriter
 from jitterloop.services.deploy.router import run_router
 from jitterloop.services.deploy.service_config import ServiceConfig
@@ -32,7 +34,7 @@ from jitterloop.services.runtime.zenoh_runtime import Coordinator, DropCounter, 
 from jitterloop.protocol.keys import LoopKeys
 
 __all__ = ["run_service", "RecorderService", "run_campaign", "recording_name", "recording_metadata",
-           "safe_recording_stem"]
+           "safe_recording_stem", "plant_model_metadata", "shared_recording_metadata", "topology_of"]
 
 #: Telemetry envelopes waiting to be written at most (a run sends a few hundred): beyond it they are dropped and
 #: counted (``queue_full``), so a flood cannot take the recorder's memory.
@@ -76,7 +78,11 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
     ``model``, ``h`` ...), it holds everything needed to run it again:
     ``scenario`` (:meth:`Scenario.to_dict`), ``delay_profile`` (the
     profile's :meth:`~jitterloop.plant.delays.DelayProfile.spec`, with a
-    file profile's delays) and ``taus``, the injected delay sequence.
+    file profile's delays) and ``taus``, the injected delay sequence;
+    ``plant_model`` (the plant's ``num``/``den``, period, constant delay and
+    ISE window, for any plant) and ``scenario_file``, the run as a scenario
+    file (:func:`~jitterloop.services.loop.scenario_file.scenario_toml`):
+    ``jitterloop run --scenario`` of it runs the recording again.
     """
     profile = scenario.profile()
     return {
@@ -89,7 +95,31 @@ def recording_metadata(scenario: Scenario, run: int, clock: str, speed: float) -
         "delay_profile": profile.spec(),
         "taus": [float(t) for t in profile.sequence(scenario.n_samples, scenario.seed)],
         "scenario": scenario.to_dict(),
+        "plant_model": plant_model_metadata(scenario),
+        "scenario_file": scenario_toml(scenario),
     }
+
+
+def shared_recording_metadata(loops, run: int, clock: str, speed: float) -> dict:
+    """The metadata of a recording of several loops on one bus: the first loop's keys, every loop under
+    ``loops`` (its scenario, plant model, delay profile and taus) and the scenario file of them all."""
+    meta = recording_metadata(loops[0], run, clock, speed)
+    meta["loops"] = {sc.loop: {k: v for k, v in recording_metadata(sc, run, clock, speed).items()
+                               if k not in ("scenario_file", "run", "clock", "speed")} for sc in loops}
+    meta["scenario_file"] = scenario_toml(loops)
+    return meta
+
+
+def topology_of(config: ServiceConfig) -> Topology:
+    """The hosts a configuration runs: several loops on one bus (``run.scenario_file`` with ``[[loop]]``) or one."""
+    return shared_topology(config.shared) if config.shared else single_loop_topology()
+
+
+def plant_model_metadata(scenario: Scenario) -> dict:
+    """What the analysis needs of the plant, whatever it is: ``num``, ``den``, ``h``, ``ref_delay``, ``ise_window``."""
+    p = scenario.preset
+    return {"name": scenario.plant, "num": list(p.plant.num), "den": list(p.plant.den), "h": scenario.period,
+            "ref_delay": p.ref_delay, "ise_window": list(p.ise_window)}
 
 
 class RecorderService:
@@ -144,7 +174,8 @@ class RecorderService:
         self._token.undeclare()
 
     def _open(self, setup: dict) -> tuple[RecordingWriter, dict]:
-        scenario = Scenario(**setup["scenario"])  # first: a setup no scenario comes from opens nothing
+        # first: a setup no scenario comes from opens nothing
+        scenario = Scenario(**setup["scenario"]) if "loops" not in setup else None
         self.out.mkdir(parents=True, exist_ok=True)
         stem, refused = safe_recording_stem(setup.get("recording"), setup["run"])
         if refused:
@@ -157,7 +188,11 @@ class RecorderService:
                 break
         if mcap.resolve().parent != self.out.resolve():  # a symlinked name: still never outside the folder
             raise ValueError(f"recording {name!r} would leave {self.out}")
-        meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
+        if "loops" in setup:  # several loops on one bus
+            meta = shared_recording_metadata([Scenario(**d) for d in setup["loops"]], setup["run"],
+                                             setup.get("clock", "virtual"), setup.get("speed", 1.0))
+        else:
+            meta = recording_metadata(scenario, setup["run"], setup.get("clock", "virtual"), setup.get("speed", 1.0))
         extra = {"config/services.toml": ("application/toml", self._config_text)} if self._config_text else None
         return RecordingWriter(mcap, rrd, meta, attachments=extra), {"mcap": str(mcap), "rrd": str(rrd)}
 
@@ -284,25 +319,29 @@ class RecorderService:
 
 
 def run_campaign(coord: Coordinator, keys: LoopKeys, scenarios, clock: str, speed: float, on_run=None,
-                 indices=None) -> list[dict]:
+                 indices=None, topology: Topology | None = None) -> list[dict]:
     """Run scenarios on live hosts and a live recorder; returns each run's paths.
 
-    ``indices`` (default ``0, 1, ...``) number the recordings.
+    ``indices`` (default ``0, 1, ...``) number the recordings. With a
+    :func:`~jitterloop.services.runtime.distributed.shared_topology`, every
+    item of ``scenarios`` is a tuple of loops sharing the bus.
     """
+    topo = topology or single_loop_topology()
     done = []
     indices = list(range(len(scenarios))) if indices is None else list(indices)
     # names this campaign in every setup, so a checkpoint (keyed by the setup's digest) of an earlier campaign
     # with the same scenarios is never restored by a fresh node; a restarted host gets the same setup again
     campaign = uuid.uuid4().hex
     for run, scenario in enumerate(scenarios):
-        setup = scenario_setup(scenario, clock, speed)
-        setup["recording"] = recording_name(indices[run], scenario)
+        setup = topo.setup(scenario, clock, speed)
+        setup["recording"] = (recording_name(indices[run], scenario) if isinstance(scenario, Scenario) else
+                              f"run{indices[run]:04d}-shared-" + "-".join(sc.plant for sc in scenario))
         setup["campaign"] = campaign
         coord.setup(run, setup)
         if clock == "virtual":
             n = coord.run_virtual(run)
         else:
-            n = coord.run_wall(run, scenario.n_samples * scenario.period + 2 * scenario.period, speed)
+            n = coord.run_wall(run, topo.duration(scenario), speed)
         coord.flush(run, n)
         rec = coord.wait_recorded(run)
         done.append(rec)
@@ -323,10 +362,18 @@ def run_service(name: str, config: ServiceConfig) -> int:
     if warning:
         print(warning, file=sys.stderr, flush=True)
     keys = LoopKeys(config.prefix)
+    topo = topology_of(config)
     with zenoh.open(zenoh_config(config.session_options(name))) as session:
-        if name in NODE_NAMES:
-            host = NodeHost(name, session, keys, LINKS, configured_factory(name, config.security), node_ports()[name],
+        if name in topo.names and not config.shared:
+            host = NodeHost(name, session, keys, topo.links, configured_factory(name, config.security), topo.ports[name],
                             checkpoint=configured_checkpoint(name, config.security))
+        elif name in topo.names:  # a node of several loops on one bus, with the same protections
+            folder = config.security.checkpoint_dir
+            kind = topo.kinds[name]
+            host = NodeHost(name, session, keys, topo.links, make_shared_factory(name, node_options(config.security)),
+                            topo.ports[name],
+                            checkpoint=(lambda setup: NodeCheckpoint.for_node(folder, name, kind, setup)) if folder else None)
+        if name in topo.names:
             try:
                 host.wait_ready(timeout=120)
                 host.serve()
@@ -345,11 +392,16 @@ def run_service(name: str, config: ServiceConfig) -> int:
                 rec.close()
             return 0
         if name == "coordinator":
-            coord = Coordinator(session, keys, node_kinds(), LINKS, observers=("recorder",))
+            coord = Coordinator(session, keys, topo.kinds, topo.links, observers=("recorder",))
             try:
                 coord.wait_hosts(timeout=120)
-                paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
-                                     on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
+                if config.shared:
+                    paths = run_campaign(coord, keys, [config.shared], config.clock, config.speed, topology=topo,
+                                         on_run=lambda run, ls, rec: print(f"run {run}: {len(ls)} loops on one bus "
+                                                                           f"-> {rec.get('mcap')}", flush=True))
+                else:
+                    paths = run_campaign(coord, keys, config.scenarios, config.clock, config.speed,
+                                         on_run=lambda run, sc, rec: print(f"run {run}: {sc.plant} {sc.delay} model {sc.model} seed {sc.seed} -> {rec.get('mcap')}", flush=True))
                 print(f"coordinator: {len(paths)} runs recorded under {config.out}", flush=True)
             except RuntimeError as exc:  # a service failed (a full disk at the recorder...) or the run stalled
                 print(f"coordinator: campaign stopped: {exc}", file=sys.stderr, flush=True)

@@ -46,6 +46,7 @@ Environment variables override the file where a container needs it:
 from __future__ import annotations
 
 import math
+import re
 import os
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -61,13 +62,19 @@ from jitterloop.protocol.secoc import load_key
 from jitterloop.services.deploy.access_control import SECOC_HOLDERS, SecurityConfig, client_cfg, read_credentials
 from jitterloop.services.loop.checks import check_scenario
 from jitterloop.services.loop.scenario import Scenario
+from jitterloop.services.loop.scenario_file import load_scenario_file
 from jitterloop.services.runtime.zenoh_config import SessionOptions
 
-__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "SERVICES"]
+__all__ = ["ConfigError", "ServiceConfig", "load_service_config", "SERVICES", "is_service_name"]
 
 #: Every service ``jitterloop service NAME`` can start.
 SERVICES = ("sensor", "bus", "controller", "actuator", "plant", "recorder", "coordinator", "router")
 CLOCKS = ("virtual", "wall")
+
+
+def is_service_name(name: str) -> bool:
+    """A service of :data:`SERVICES`, or a node of a loop on a shared bus (``l1_sensor``, ``l2_plant``...)."""
+    return name in SERVICES or re.fullmatch(r"[a-z][a-z0-9]*_(sensor|controller|actuator|plant)", name) is not None
 
 
 class ConfigError(ValueError):
@@ -88,6 +95,7 @@ class ServiceConfig:
     out: str = "runs/service"
     security: SecurityConfig = field(default_factory=SecurityConfig)
     can_mirror: str | None = None
+    shared: tuple[Scenario, ...] = ()
 
     def session_options(self, service: str) -> SessionOptions:
         """Options for ``service``: the listener listens, the others connect.
@@ -121,7 +129,7 @@ def _scenario(path, i: int, d) -> Scenario:
     for name in ("plant", "delay", "loop"):
         if name in d and not isinstance(d[name], str):
             raise _err(path, f"{where}.{name}", f"expected a name (a string), got {d[name]!r}")
-    if d["plant"] not in PRESETS:
+    if d.get("den") is None and d["plant"] not in PRESETS:  # a user plant (num/den) names itself
         raise _err(path, f"{where}.plant", f"unknown plant {d['plant']!r}; valid plants: {', '.join(PRESETS)}")
     if not isinstance(d["delay"], str) or d["delay"] not in DELAY_PROFILES:
         raise _err(path, f"{where}.delay", f"unknown delay profile {d['delay']!r}; valid: {', '.join(DELAY_PROFILES)}")
@@ -130,7 +138,7 @@ def _scenario(path, i: int, d) -> Scenario:
     if "n_samples" in d and not (isinstance(d["n_samples"], int) and not isinstance(d["n_samples"], bool)
                                  and d["n_samples"] >= 1):
         raise _err(path, f"{where}.n_samples", f"expected a whole number of samples >= 1, got {d['n_samples']!r}")
-    if "loop" in d and d["loop"] not in LOOPS:
+    if "loop" in d and d["loop"] not in LOOPS and d.get("ids") is None:
         raise _err(path, f"{where}.loop", f"unknown loop {d['loop']!r}; valid: {', '.join(LOOPS)}")
     if "noise_std" in d and not (isinstance(d["noise_std"], (int, float)) and math.isfinite(d["noise_std"])
                                  and d["noise_std"] >= 0):
@@ -299,6 +307,20 @@ def load_service_config(path, env=None, service: str | None = None) -> ServiceCo
     if not (isinstance(speed, (int, float)) and not isinstance(speed, bool) and math.isfinite(speed) and speed > 0):
         raise _err(path, "run.speed", f"expected a finite number > 0, got {speed!r}")
     scenarios = tuple(_scenario(path, i, d) for i, d in enumerate(run.get("scenarios", ())))
+    shared: tuple[Scenario, ...] = ()
+    if "scenario_file" in run:  # a scenario file: one loop joins the runs, several share one bus
+        sf_path = Path(run["scenario_file"])
+        sf_path = sf_path if sf_path.is_absolute() else path.parent / sf_path
+        try:
+            loops = load_scenario_file(sf_path).loops
+        except ValueError as exc:
+            raise _err(path, "run.scenario_file", str(exc)) from None
+        if len(loops) == 1:
+            scenarios += loops
+        elif scenarios:
+            raise _err(path, "run.scenario_file", "a file of several loops on one bus runs alone: drop run.scenarios")
+        else:
+            shared = loops
     out = env.get("JITTERLOOP_OUT", raw.get("recorder", {}).get("out", "runs/service"))
     if service is not None and service not in SERVICES:
         raise ConfigError(f"unknown service {service!r}; valid: {', '.join(SERVICES)}")
@@ -308,4 +330,5 @@ def load_service_config(path, env=None, service: str | None = None) -> ServiceCo
         head = str(can_mirror).split(",", 1)[0]
         if not isinstance(can_mirror, str) or ":" not in head or head.startswith(":") or head.endswith(":"):
             raise _err(path, "recorder.can_mirror", f"expected INTERFACE:CHANNEL (a python-can interface), got {can_mirror!r}")
-    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security, can_mirror)
+    return ServiceConfig(str(path), prefix, opts, listener, clock, float(speed), scenarios, out, security, can_mirror,
+                         shared=shared)

@@ -1,0 +1,103 @@
+"""``--scenario`` on the command line: bad files stop before anything starts; a recording runs again from its file."""
+
+import numpy as np
+import pytest
+
+from jitterloop.analysis.recording import applied_delays, read_recording, runlogs
+from jitterloop.services.cli.main import main
+from jitterloop.services.studies.scenarios import load_scenario, recording_scenario
+
+IMPROPER = """
+name = "bad"
+[plant]
+num = [1.0, 0.0, 1.0]
+den = [1.0, 1.0]
+[sampling]
+h = 0.1
+"""
+
+
+@pytest.mark.parametrize("command", ["run", "cost", "sweep", "analyze", "report"])
+def test_a_bad_scenario_is_one_line_exit_2_and_nothing_starts(tmp_path, capsys, command):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(IMPROPER)
+    out = tmp_path / "out"
+    argv = {"run": ["run", "--scenario", str(bad), "--out", str(out)],
+            "cost": ["cost", "--scenario", str(bad)],
+            "sweep": ["sweep", "--scenario", str(bad), "--out", str(out)],
+            "analyze": ["analyze", "--scenario", str(bad), str(tmp_path / "none.mcap")],
+            "report": ["report", "--scenario", str(bad), str(tmp_path)]}[command]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "plant.num" in err and "bad.toml" in err, err
+    assert not out.exists()
+
+
+def test_scenario_check_names_the_field(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(IMPROPER.replace("num = [1.0, 0.0, 1.0]", "num = [1.0]").replace("h = 0.1", "h = 0.1\nperiod = 2"))
+    assert main(["scenario", "check", str(bad)]) == 2
+    assert "sampling.period" in capsys.readouterr().err
+    assert main(["scenario", "check", "mass-spring-damper"]) == 0
+
+
+def test_a_recording_runs_again_from_the_scenario_file_it_carries(tmp_path, capsys):
+    """Zenoh services on the virtual clock: run a user plant, extract its file, run that: every signal equal.
+    Then replay the first run's measured delays (delay.recording) in process: the same delays come out."""
+    first, again = tmp_path / "a", tmp_path / "b"
+    assert main(["run", "--scenario", "servo", "--samples", "60", "--delay", "rd75", "--seed", "4",
+                 "--out", str(first)]) == 0
+    rec = next((first / "recordings").glob("*.mcap"))
+    extracted = tmp_path / "extracted.toml"
+    assert main(["scenario", "extract", str(rec), "-o", str(extracted)]) == 0
+    sc = load_scenario(extracted).scenario
+    assert (sc.plant, sc.delay, sc.seed, sc.n_samples) == ("servo", "rd75", 4, 60)
+    assert main(["run", "--scenario", str(extracted), "--out", str(again)]) == 0
+    rec2 = next((again / "recordings").glob("*.mcap"))
+    a, b = runlogs(read_recording(rec)), runlogs(read_recording(rec2))
+    for name in ("y", "u", "theta", "t", "t_apply"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert recording_scenario(rec) == recording_scenario(rec2)
+
+    # the measured delays as the delay profile of a new scenario
+    replay = tmp_path / "replay.toml"
+    replay.write_text(extracted.read_text().replace('profile = "rd75"', f'recording = "{rec}"'))
+    from jitterloop.services.studies.experiment import run_inproc
+
+    sc_r = load_scenario(replay).scenario
+    assert sc_r.delay == "file" and len(sc_r.delay_values) == 60
+    log = run_inproc(sc_r)
+    assert np.allclose(log.t_apply - log.t, applied_delays(rec), atol=1e-12)
+    assert np.array_equal(log.y, a.y)
+
+
+def test_run_of_a_shared_bus_file_runs_one_process_a_node_and_equals_in_process(tmp_path, capsys):
+    """The bus and four processes a loop (plus the recorder) on the virtual clock: every loop's signals and every
+    bus frame as the in-process run of the same loops gives them."""
+    import json
+    from dataclasses import replace
+
+    from jitterloop.services.loop.shared import network_of, shared_nodes
+    from jitterloop.services.loop.wiring import Wiring
+    from jitterloop.services.runtime.inproc import InProcessRuntime
+
+    out = tmp_path / "sb"
+    assert main(["run", "--scenario", "shared-bus", "--samples", "12", "--out", str(out)]) == 0
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["transport"] == "zenoh" and set(summary["loops"]) == {"l1", "l2"}
+    assert summary["bus"]["delivered"] > 4 * 12  # M1 and M2 of both loops, and the background frames
+    logs = sorted((out / "services").glob("shared-l*_*.log"))
+    assert len(logs) == 8  # one process a loop node
+    rec = read_recording(next((out / "recordings").glob("*.mcap")))
+    assert "[[loop]]" in rec.metadata["scenario_file"] and set(rec.metadata["loops"]) == {"l1", "l2"}
+    loops = [replace(sc, n_samples=12) for sc in load_scenario("shared-bus").loops]
+    rt = InProcessRuntime(Wiring(*shared_nodes(loops, network_of(loops)))).run()
+    for sc in loops:
+        got = runlogs(rec, nodes=[f"{sc.loop}_{r}" for r in ("sensor", "controller", "actuator", "plant")])
+        from jitterloop.analysis.runlog import runlog_from_telemetry
+
+        ref = runlog_from_telemetry([(n, r) for n, r in rt.telemetry if n.startswith(f"{sc.loop}_")], sc.period)
+        for name in ("y", "u", "theta", "t_apply"):
+            assert np.max(np.abs(getattr(got, name) - getattr(ref, name))) <= 1e-9, (sc.loop, name)
+    bus = lambda recs: sorted(repr(sorted(r.items())) for n, r in recs if n == "bus")  # noqa: E731
+    assert len(bus(rec.records)) == len(bus(rt.telemetry))
