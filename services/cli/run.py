@@ -84,19 +84,10 @@ def _emit(args, summary: dict) -> None:
 
 
 def _cmd_run(args) -> int:
-    import json
-
-    from jitterloop.analysis.completeness import run_completeness
-    from jitterloop.analysis.metrics import run_metrics
-    from jitterloop.analysis.recording import read_recording, runlogs
-
-    from jitterloop.analysis.timing import wall_clock_timing
-    from jitterloop.services.loop.scenario import Scenario
-    from jitterloop.services.deploy.launcher import run_stacks
-
     import math
 
     from jitterloop.services.loop.checks import check_scenario
+    from jitterloop.services.loop.scenario import Scenario
 
     if not (math.isfinite(args.speed) and args.speed > 0):
         raise CliError(f"--speed: expected a finite number > 0, got {args.speed}")
@@ -292,7 +283,6 @@ def _option(msg: str) -> str:
 def _run_shared_bus(args, loops=None) -> int:
     import json
 
-    from jitterloop.services.loop.scenario import background_sources
     from jitterloop.services.loop.scenario_file import scenario_toml
 
     from jitterloop.services.loop.checks import check_scenario

@@ -11,6 +11,7 @@ and land in ``results.csv`` (one row a run) beside ``timings.json``.
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 from jitterloop.services.cli.common import CliError, default_out, fresh_dir, positive_int

@@ -63,9 +63,9 @@ def compose_services(sf: ScenarioFile) -> tuple[str, ...]:
 def _service(name: str, build_context: str, extra_volume: str = "") -> str:
     return (f"  {name}:\n    build: {build_context}\n    image: jitterloop:local\n"
             f'    command: ["service", "{name}", "--config", "/config/jitterloop.toml"]\n'
-            f"    volumes:\n      - ./config:/config:ro\n" + (f"      - {extra_volume}\n" if extra_volume else "") +
-            f"    depends_on:\n      router:\n        condition: service_healthy\n"
-            f'    init: true\n    restart: "no"\n')
+            "    volumes:\n      - ./config:/config:ro\n" + (f"      - {extra_volume}\n" if extra_volume else "") +
+            "    depends_on:\n      router:\n        condition: service_healthy\n"
+            '    init: true\n    restart: "no"\n')
 
 
 def write_compose(sf: ScenarioFile, out, build_context: str = ".", clock: str = "virtual") -> Path:

@@ -353,7 +353,6 @@ def background_sources(scenario: Scenario) -> tuple[BackgroundSource, ...]:
 def bus_config(scenario: Scenario) -> BusConfig:
     """The bus of one loop: M1 to the controller, M2 (delay injected) to the actuator."""
     taus = scenario.profile().sequence(scenario.n_samples, scenario.seed)
-    loop = scenario.loop
     extra = {}
     if scenario.background:  # the traffic stops with the run, so the run ends by itself
         extra["background"] = background_sources(scenario)
