@@ -8,7 +8,8 @@ lines on the router, ``user``/``password`` on each client; a session without
 valid credentials cannot connect at all) and applies an ``access_control``
 policy that denies by default: each login may publish exactly the keys its
 service publishes and subscribe to exactly the keys it reads
-(:func:`key_table`, the README's Protocol table): the clock's control plane
+(:func:`key_table`, the README's Protocol table, over the deployment's own
+node names and links: the paper's one loop or several loops on one bus): the clock's control plane
 only the coordinator publishes, each host only its own report and telemetry,
 only the recorder reads telemetry; wildcard puts, queries and keys outside
 the table are refused. A denied message is dropped by the router:
@@ -94,13 +95,20 @@ class SecurityConfig:
     checkpoint_dir: str | None = None
 
 
-def key_table(prefix: str) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
+def key_table(prefix: str, nodes=None, links=None) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
     """Every key of the protocol with the logins that may publish and subscribe.
 
     Parameters
     ----------
     prefix : str
         The loop's key prefix.
+    nodes : sequence of str, optional
+        The deployment's hosted nodes (default: the paper loop's
+        :data:`~jitterloop.services.runtime.distributed.NODE_NAMES`; several
+        loops on one bus: ``bus``, ``l1_sensor``...).
+    links : sequence of str, optional
+        The deployment's links ``"src.port -> dst.port"`` (default: the paper
+        loop's :data:`~jitterloop.services.loop.scenario.LINKS`).
 
     Returns
     -------
@@ -123,7 +131,8 @@ def key_table(prefix: str) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]
     ('coordinator',)
     """
     keys = LoopKeys(prefix)
-    hosts = NODE_NAMES
+    hosts = tuple(NODE_NAMES if nodes is None else nodes)
+    links = LINKS if links is None else links
     rows: dict[str, tuple[set, set]] = {}
 
     def add(key, pubs, subs):
@@ -131,7 +140,7 @@ def key_table(prefix: str) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]
         p.update(pubs)
         s.update(subs)
 
-    for link in LINKS:
+    for link in links:
         src, dst = (part.strip() for part in link.split("->"))
         (src_node, src_port), (dst_node, _) = src.split("."), dst.split(".")
         add(keys.port(src_node, src_port), [src_node], [dst_node])
@@ -147,7 +156,7 @@ def key_table(prefix: str) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]
     return [(k, tuple(sorted(p)), tuple(sorted(s))) for k, (p, s) in sorted(rows.items())]
 
 
-def acl_config(prefix: str, users) -> dict:
+def acl_config(prefix: str, users, nodes=None, links=None) -> dict:
     """The router's ``access_control`` section for a loop under ``prefix``: deny by default.
 
     Every login is allowed exactly what :func:`key_table` gives it: ``put``
@@ -168,6 +177,9 @@ def acl_config(prefix: str, users) -> dict:
     users : iterable of str
         Every login the router knows (the credentials file's user names);
         one that is no service of the loop gets nothing.
+    nodes, links : sequence of str, optional
+        The deployment's hosted nodes and links (:func:`key_table`; default:
+        the paper's one loop).
 
     Returns
     -------
@@ -178,7 +190,8 @@ def acl_config(prefix: str, users) -> dict:
     keys = LoopKeys(prefix)
     pubs: dict[str, list[str]] = {u: [] for u in users}
     subs: dict[str, list[str]] = {u: [] for u in users}
-    for key, publishers, subscribers in key_table(prefix):
+    hosts = tuple(NODE_NAMES if nodes is None else nodes)
+    for key, publishers, subscribers in key_table(prefix, hosts, links):
         for u in publishers:
             if u in pubs:
                 pubs[u].append(key)
@@ -199,7 +212,7 @@ def acl_config(prefix: str, users) -> dict:
                          "messages": ["declare_subscriber"], "key_exprs": subs[u]})
             mine.append({"id": f"recv-{u}", "permission": "allow", "flows": ["egress"], "messages": ["put"],
                          "key_exprs": subs[u]})
-        if u in NODE_NAMES or u == RECORDER:
+        if u in hosts or u == RECORDER:
             mine.append({"id": f"alive-{u}", "permission": "allow", "flows": ["ingress"],
                          "messages": ["liveliness_token"], "key_exprs": [keys.alive(u)]})
         rules.extend(mine)
@@ -311,13 +324,14 @@ def write_key_file(path) -> Path:
     return path
 
 
-def router_cfg(security: SecurityConfig, prefix: str) -> tuple[str, ...]:
-    """``KEY:VALUE`` settings for the router's session (authentication and ACL)."""
+def router_cfg(security: SecurityConfig, prefix: str, nodes=None, links=None) -> tuple[str, ...]:
+    """``KEY:VALUE`` settings for the router's session (authentication and ACL over the deployment's
+    ``nodes`` and ``links``, :func:`key_table`; default: the paper's one loop)."""
     if not security.credentials:
         return ()
     users = read_credentials(security.credentials)
     return (f"transport/auth/usrpwd/dictionary_file:{json.dumps(str(security.credentials))}",
-            f"access_control:{json.dumps(acl_config(prefix, users))}")
+            f"access_control:{json.dumps(acl_config(prefix, users, nodes, links))}")
 
 
 def client_cfg(security: SecurityConfig, service: str) -> tuple[str, ...]:

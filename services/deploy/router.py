@@ -24,6 +24,7 @@ import zenoh
 
 from jitterloop.services.deploy.access_control import demo_warning, router_cfg
 from jitterloop.services.deploy.service_config import ServiceConfig
+from jitterloop.services.runtime.distributed import shared_topology
 from jitterloop.services.runtime.zenoh_config import SessionOptions, zenoh_config
 
 __all__ = ["DEFAULT_LISTEN", "router_options", "run_router"]
@@ -35,10 +36,15 @@ _SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
 def router_options(config: ServiceConfig) -> SessionOptions:
-    """The router's session: router mode, the configured listen endpoints, no connect."""
+    """The router's session: router mode, the configured listen endpoints, no connect; its access control
+    over the configuration's nodes and links (several loops on one bus: ``run.scenario_file``)."""
     z = config.zenoh
-    return SessionOptions("router", (), tuple(z.listen) or DEFAULT_LISTEN, z.cfg + router_cfg(config.security, config.prefix),
-                          z.multicast)
+    nodes = links = None
+    if config.shared:
+        topo = shared_topology(config.shared)
+        nodes, links = topo.names, topo.links
+    return SessionOptions("router", (), tuple(z.listen) or DEFAULT_LISTEN,
+                          z.cfg + router_cfg(config.security, config.prefix, nodes, links), z.multicast)
 
 
 def run_router(config: ServiceConfig, stop: threading.Event | None = None, ready=None) -> int:
