@@ -11,9 +11,9 @@
 * ``config/jitterloop.toml``: the one service configuration every container
   reads (mounted read-only at ``/config``): ``run.scenario_file`` names
   ``config/scenario.toml``, the scenario as jitterloop writes it;
-* ``config/secrets/users.txt``: a fresh login for every service of a single
-  loop. Several loops on one bus run without logins: the router's
-  deny-by-default access control knows the keys of the paper's one loop only.
+* ``config/secrets/users.txt``: a fresh login for every service, every node
+  of every loop included; the router's deny-by-default access control covers
+  the scenario's own nodes and links (it reads ``run.scenario_file`` too).
   SecOC stays off (``jitterloop keygen`` and ``[security]`` turn it on).
 
 ``jitterloop compose --scenario FILE --out DIR`` runs it; ``docker compose -f
@@ -75,12 +75,10 @@ def write_compose(sf: ScenarioFile, out, build_context: str = ".", clock: str = 
     (cfg / "secrets").mkdir(parents=True, exist_ok=True)
     nodes = compose_services(sf)
     (cfg / "scenario.toml").write_text(scenario_toml(sf.loops, sf.name))
-    # logins only for the paper's one loop: the router's deny-by-default access control knows its keys only
-    shared = len(sf.loops) > 1
-    security = "" if shared else '[security]\ncredentials = "secrets/users.txt"\n'
+    # one login per service, every node of every loop included: the router's access control covers them all
+    security = '[security]\ncredentials = "secrets/users.txt"\n'
     (cfg / "jitterloop.toml").write_text(_CONFIG.format(clock=clock, security=security))
-    if not shared:
-        write_credentials(cfg / "secrets" / "users.txt", nodes + ("recorder", "coordinator", "router"))
+    write_credentials(cfg / "secrets" / "users.txt", nodes + ("recorder", "coordinator", "router"))
     lines = [f"# jitterloop compose project for scenario {sf.name!r} ({len(sf.loops)} loop(s), {len(nodes)} node "
              "containers), written by jitterloop compose.",
              "#   docker compose up --build --abort-on-container-exit --exit-code-from coordinator", "",

@@ -42,7 +42,8 @@ def write_service_config(path: Path, prefix: str, endpoint: str, out: Path, cred
 
     With ``credentials`` every child logs in to the router under its own name
     and the router's access control lets only the sensor put the sample key
-    and only the controller the actuation key. SecOC stays off here: the
+    and only the controller the actuation key (with several loops on one bus:
+    only that loop's ``lN_sensor`` and ``lN_controller``). SecOC stays off here: the
     paper's runs are about timing, and a MAC in the reserved bits changes the
     frames' stuff bits and so their bus time (by design, bit-identical runs
     in process and over Zenoh need the same frames).
@@ -100,17 +101,15 @@ def run_stack(scenarios, out: Path, workdir: Path, tag: str, clock: str = "virtu
     if shared_file is not None:
         topo = shared_topology(load_scenario_file(shared_file).loops)
     children = topo.names + ("recorder",)
-    # the router's deny-by-default access control knows the keys of the paper's one loop only: several loops
-    # on one bus run without logins (access control for them is not done)
-    users = None if shared_file is not None else write_credentials(workdir / f"users-{tag}.txt",
-                                                                   children + ("coordinator",))
+    # one login per service, for every node of every loop; the router's access control over this topology
+    users = write_credentials(workdir / f"users-{tag}.txt", children + ("coordinator",))
     config = write_service_config(workdir / f"services-{tag}.toml", prefix, endpoint, out, users, can_mirror,
                                   shared_file)
     keys = LoopKeys(prefix)
     logs = [workdir / f"{tag}-{name}.log" for name in children]
     procs: list[subprocess.Popen] = []
     router = SessionOptions(mode="router", listen=(endpoint,),
-                            cfg=router_cfg(SecurityConfig(credentials=str(users)) if users else SecurityConfig(), prefix))
+                            cfg=router_cfg(SecurityConfig(credentials=str(users)), prefix, topo.names, topo.links))
     with zenoh.open(zenoh_config(router)) as session:
         coord = Coordinator(session, keys, topo.kinds, topo.links, observers=("recorder",))
         try:
