@@ -88,6 +88,14 @@ def test_run_of_a_shared_bus_file_runs_one_process_a_node_and_equals_in_process(
     assert summary["bus"]["delivered"] > 4 * 12  # M1 and M2 of both loops, and the background frames
     logs = sorted((out / "services").glob("shared-l*_*.log"))
     assert len(logs) == 8  # one process a loop node
+    # each a login of its own, the router's access control on (tests/services/deploy/test_acl_multiloop.py)
+    from jitterloop.services.deploy.access_control import read_credentials
+    from jitterloop.services.deploy.service_config import load_service_config
+
+    cfg = load_service_config(out / "services" / "services-shared.toml")
+    assert set(read_credentials(cfg.security.credentials)) == {
+        "bus", "recorder", "coordinator", *(f"{lp}_{r}" for lp in ("l1", "l2")
+                                            for r in ("sensor", "controller", "actuator", "plant"))}
     rec = read_recording(next((out / "recordings").glob("*.mcap")))
     assert "[[loop]]" in rec.metadata["scenario_file"] and set(rec.metadata["loops"]) == {"l1", "l2"}
     loops = [replace(sc, n_samples=12) for sc in load_scenario("shared-bus").loops]

@@ -11,6 +11,8 @@ import yaml
 from jitterloop.analysis.recording import read_recording, runlogs
 from jitterloop.analysis.runlog import runlog_from_telemetry
 from jitterloop.services.cli.main import main
+from jitterloop.services.deploy.access_control import demo_secrets, read_credentials
+from jitterloop.services.deploy.router import router_options
 from jitterloop.services.deploy.service_config import load_service_config
 from jitterloop.services.loop.scenario_file import load_scenario_file
 from jitterloop.services.loop.shared import network_of, shared_nodes
@@ -35,6 +37,10 @@ def test_compose_project_of_two_loops_runs_one_process_a_container(tmp_path):
     assert "recordings:/recordings" in d["services"]["recorder"]["volumes"]
     cfg = load_service_config(out / "config" / "jitterloop.toml")
     assert len(cfg.shared) == 2 and cfg.shared == tuple(load_scenario_file(out / "config" / "scenario.toml").loops)
+    # one login a container, every node of both loops included: the router turns auth and access control on
+    assert set(read_credentials(cfg.security.credentials)) == set(names) | {"router"}
+    assert router_options(cfg).cfg[-1].startswith("access_control:")
+    assert '"l2_sensor"' in router_options(cfg).cfg[-1] and demo_secrets(cfg.security) == []
 
     port = free_tcp_port()
     rec_dir = tmp_path / "recordings"
