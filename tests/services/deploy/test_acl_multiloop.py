@@ -76,6 +76,18 @@ def test_two_loop_key_table_gives_each_node_exactly_its_own_keys():
     assert policy["rules"] == ["see-subscribers"]
 
 
+def test_the_paper_loop_is_the_default_case():
+    from jitterloop.services.loop.scenario import LINKS as PAPER_LINKS
+    from jitterloop.services.runtime.distributed import NODE_NAMES
+
+    assert key_table(PREFIX) == key_table(PREFIX, NODE_NAMES, PAPER_LINKS)
+    users = NODE_NAMES + (COORDINATOR, RECORDER)
+    assert acl_config(PREFIX, users) == acl_config(PREFIX, users, NODE_NAMES, PAPER_LINKS)
+    pubs, subs = _brute_force(PREFIX, NODE_NAMES, PAPER_LINKS)
+    assert {u: {k for k, p, _ in key_table(PREFIX) if u in p} for u in pubs} == pubs
+    assert {u: {k for k, _, s in key_table(PREFIX) if u in s} for u in subs} == subs
+
+
 def test_two_loops_behind_a_real_router_refuse_a_non_owner_and_equal_the_in_process_run(tmp_path):
     loops = tuple(replace(sc, n_samples=30) for sc in load_scenario("shared-bus").loops)
     topo = shared_topology(loops)
