@@ -286,11 +286,6 @@ def _run_shared_bus(args, loops=None) -> int:
     from jitterloop.services.loop.scenario_file import scenario_toml
 
     from jitterloop.services.loop.checks import check_scenario
-
-    import numpy as np
-
-    from jitterloop.analysis.metrics import run_metrics
-
     from jitterloop.services.loop.scenario import Scenario
     from jitterloop.services.runtime.recording import RecordingWriter
     from jitterloop.services.deploy.service import recording_metadata
@@ -334,41 +329,38 @@ def _run_shared_bus(args, loops=None) -> int:
     if overload:
         summary["bus_overload"] = overload[0]["load"]
         print(f"jitterloop run: warning: the bus is over capacity: {overload[0]['detail']}", file=sys.stderr)
-    for sc in loops:
-        log = run[sc.loop]
-        m = run_metrics(log, sc.preset)
-        injected = sc.profile().sequence(sc.n_samples, sc.seed)
-        mac = log.tau - injected[: log.tau.size]
-        summary["loops"][sc.loop] = {
-            "plant": sc.plant, "ise": m.ise, "diverged": m.diverged, "params": m.params,
-            # to the nanosecond (the bus's resolution): no -1.6e-12 ms residue of a zero delay
-            "mac_delay_mean_ms": round(float(np.nanmean(mac) * 1e3), 6) + 0.0,
-            "mac_delay_max_ms": round(float(np.nanmax(mac) * 1e3), 6) + 0.0,
-        }
+    summary["loops"] = _loop_summaries(run, loops)
     (out / "run.json").write_text(json.dumps(summary, indent=1))
     _emit(args, summary)
     return 0
 
 
-def _shared_summary(args, out, mcap, run, loops, transport, clock) -> int:
-    import json
-
+def _loop_summaries(run, loops) -> dict:
+    """Per loop of a shared bus: ISE, verdict, final parameters and the MAC delay on top of the injected one."""
     import numpy as np
 
     from jitterloop.analysis.metrics import run_metrics
 
-    summary = {"recording": str(mcap), "transport": transport, "clock": clock, "bus": dict(run.stats), "loops": {}}
+    out = {}
     for sc in loops:
         log = run[sc.loop]
         m = run_metrics(log, sc.preset)
         injected = sc.profile().sequence(sc.n_samples, sc.seed)
         mac = log.tau - injected[: log.tau.size]
-        summary["loops"][sc.loop] = {
+        out[sc.loop] = {
             "plant": sc.plant, "ise": m.ise, "diverged": m.diverged, "params": m.params,
             # to the nanosecond (the bus's resolution): no -1.6e-12 ms residue of a zero delay
             "mac_delay_mean_ms": round(float(np.nanmean(mac) * 1e3), 6) + 0.0,
             "mac_delay_max_ms": round(float(np.nanmax(mac) * 1e3), 6) + 0.0,
         }
+    return out
+
+
+def _shared_summary(args, out, mcap, run, loops, transport, clock) -> int:
+    import json
+
+    summary = {"recording": str(mcap), "transport": transport, "clock": clock, "bus": dict(run.stats),
+               "loops": _loop_summaries(run, loops)}
     (out / "run.json").write_text(json.dumps(summary, indent=1))
     _emit(args, summary)
     return 0
