@@ -164,11 +164,12 @@ def test_a_built_wheel_installs_one_top_level_name(tmp_path):
     purelib = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                              capture_output=True, text=True, check=True).stdout.strip()
     assert purelib != sysconfig.get_paths()["purelib"]
+    # --ignore-installed: the venv sees this environment's jitterloop, which must not count as installed
     r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "--no-index",
-                        str(wheel)], capture_output=True, text=True, timeout=600)
+                        "--ignore-installed", str(wheel)], capture_output=True, text=True, timeout=600)
     if r.returncode != 0 and "no such option: --python" in r.stderr:  # pip < 22.3
-        r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "--target", purelib,
-                            str(wheel)], capture_output=True, text=True, timeout=600)
+        r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "--ignore-installed",
+                            "--target", purelib, str(wheel)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     installed = {p.name for p in Path(purelib).iterdir() if not p.name.endswith(".dist-info")}
     assert installed == {"jitterloop"}, installed

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from jitterloop import protocol
 MODULES = ["frame", "crc", "stuffing", "bit_timing", "arbitration", "codec", "keys", "recording"]
-ROOT = Path(protocol.__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the repository (the package may be installed elsewhere)
 
 
 def test_package_reexports_every_module_surface_once():
@@ -48,5 +48,6 @@ def test_imports_no_other_layer_and_no_middleware():
 
 def test_dbc_ships_as_package_data():
     assert (ROOT / "protocol" / "jitterloop.dbc").is_file()
+    assert (Path(protocol.__file__).parent / "jitterloop.dbc").is_file()  # and in the installed package
     pyproject = (ROOT / "pyproject.toml").read_text()
     assert '"jitterloop.protocol" = ["*.dbc"]' in pyproject
