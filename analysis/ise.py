@@ -84,6 +84,15 @@ class _Gramian:
         return W.real
 
 
+def _as_signals(t_apply, u_apply, t_ref, r_values, window):
+    """The inputs of the continuous ISE as float arrays, and the window checked."""
+    lo, hi = map(float, window)
+    if hi < lo:
+        raise ValueError(f"expected window (start, end) with start <= end, got {window!r}")
+    return (np.asarray(t_apply, float), np.asarray(u_apply, float), np.asarray(t_ref, float),
+            np.asarray(r_values, float), (lo, hi))
+
+
 def continuous_ise(
     plant: LtiPlant,
     x0,
@@ -117,13 +126,7 @@ def continuous_ise(
     >>> round(v, 10) == round((1 - np.exp(-4.0)) / 2, 10)
     True
     """
-    t_apply = np.asarray(t_apply, float)
-    u_apply = np.asarray(u_apply, float)
-    t_ref = np.asarray(t_ref, float)
-    r_values = np.asarray(r_values, float)
-    lo, hi = map(float, window)
-    if hi < lo:
-        raise ValueError(f"expected window (start, end) with start <= end, got {window!r}")
+    t_apply, u_apply, t_ref, r_values, (lo, hi) = _as_signals(t_apply, u_apply, t_ref, r_values, window)
     n = plant.order
     F = np.zeros((n + 2, n + 2))  # z = [x, u, r]
     F[:n, :n] = plant.A
@@ -200,13 +203,7 @@ def continuous_ise_segments(
     >>> bool(round(v, 10) == round((1 - np.exp(-4.0)) / 2, 10))
     True
     """
-    t_apply = np.asarray(t_apply, float)
-    u_apply = np.asarray(u_apply, float)
-    t_ref = np.asarray(t_ref, float)
-    r_values = np.asarray(r_values, float)
-    lo, hi = map(float, window)
-    if hi < lo:
-        raise ValueError(f"expected window (start, end) with start <= end, got {window!r}")
+    t_apply, u_apply, t_ref, r_values, (lo, hi) = _as_signals(t_apply, u_apply, t_ref, r_values, window)
     n = plant.order
     modal = _modal(plant)
     gram = _error_gramian(plant)
