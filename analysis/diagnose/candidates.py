@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jitterloop.plant.effects import EffectError
+
 from jitterloop.analysis.diagnose.effects import REGISTRY, Fitted, registered
 from jitterloop.analysis.diagnose.effects.packet_loss import (
     LossPosterior,
@@ -36,7 +38,10 @@ def fit_candidate(name: str, seg: Segment) -> Fitted | None:
     hooks = registered(name)
     if not hooks.applies(seg):
         return None
-    return hooks.fit(seg)
+    try:
+        return hooks.fit(seg)
+    except (EffectError, np.linalg.LinAlgError):
+        return None  # cannot be combined with the model's own effects (a second force effect...)
 
 
 def predict_candidate(fitted: Fitted, seg: Segment) -> tuple[np.ndarray, dict]:

@@ -5,16 +5,20 @@ Steps (each in its own module):
 1. the nominal free run on the whole record, and its residual
    (:mod:`.simulation`, :mod:`.residual`: energy windows, correlations of the
    whitened residual, ``resid``-style tests);
-2. the record split in two: the first half fits every candidate
-   (:mod:`.candidates`), the second half judges it (:mod:`.select`); both
-   parts at most :data:`MAX_FIT` samples, so a long record costs the
-   residual analysis only;
+2. blocked cross-validation (:func:`block_spans`): :data:`BLOCKS`
+   contiguous blocks over the whole record (the start included; a record
+   longer than ``2 MAX_FIT`` is thinned by whole blocks spread over it),
+   alternately in two folds; every candidate (:mod:`.candidates`) is fitted
+   on one fold and judged on the other, both ways (:mod:`.select`), each
+   block with its own fitted initial state for every model alike; no
+   candidate decodes latent inputs from the block it is judged on;
 3. the best eligible candidate, or ``none``, explained in words
-   (:mod:`.explain`); ``fit_before`` and ``fit_after`` are both measured on
-   the held-out half. A chosen ``packet_loss`` reports its rate re-estimated
-   on the whole record (select on held-out data, then refit the parameter on
-   all of it); ``fit_after`` stays the held-out fit of the estimation-half
-   model.
+   (:mod:`.explain`); ``fit_before`` and ``fit_after`` are both the
+   cross-validated held-out fits over all judged blocks. The chosen
+   candidate's parameters are then re-estimated on all judged blocks
+   (select on held-out data, then refit on all of it); ``x0`` is the chosen
+   model's initial state at the record's first sample
+   (:func:`.simulation.predict_state` gives the convention).
 """
 
 from __future__ import annotations
@@ -22,12 +26,13 @@ from __future__ import annotations
 import numpy as np
 
 from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
-from jitterloop.plant.effects import DeadTime, VOCABULARY
+from jitterloop.plant.effects import DeadTime, EffectError, VOCABULARY
 
 from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, predict_candidate
-from jitterloop.analysis.diagnose.effects import EvidenceContext, registered
+from jitterloop.analysis.diagnose.effects import EvidenceContext, Ranges, registered
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel
 from jitterloop.analysis.diagnose.explain import explain
+from jitterloop.analysis.diagnose.missing import frols, input_side_regressors
 from jitterloop.analysis.diagnose.residual import (
     effective_samples,
     energy_windows,
@@ -40,25 +45,77 @@ from jitterloop.analysis.diagnose.residual import (
 )
 from jitterloop.analysis.diagnose.result import CandidateResult, Diagnosis, Evidence
 from jitterloop.analysis.diagnose.select import MIN_GAIN, rank, score
-from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
+from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, join, predict, predict_state
 
-__all__ = ["diagnose", "MAX_FIT", "DEFAULT_CANDIDATES"]
+__all__ = ["diagnose", "MAX_FIT", "BLOCKS", "DEFAULT_CANDIDATES", "block_spans"]
 
-#: Samples per part (estimation, validation) used for fitting candidates.
+#: Samples per fold: a longer record is thinned to ``2 MAX_FIT`` samples in whole blocks.
 MAX_FIT = 6000
+#: Contiguous blocks of the record, alternately in the two folds of the cross-validation.
+BLOCKS = 8
 
 #: The candidates tried by default: every effect of the vocabulary.
 DEFAULT_CANDIDATES: tuple[str, ...] = tuple(n for n in VOCABULARY if n != "none")
 
 
 def _segment(model: NominalModel, data: Dataset, a: int, b: int) -> Segment:
-    return Segment(model.plant, data.h, data.u[a:b], data.y[a:b], model.input_delay, float(data.t[a]))
+    return Segment(model.plant, data.h, data.u[a:b], data.y[a:b], model.input_delay, float(data.t[a]),
+                   extra=tuple(model.effects))
 
 
 def _denominator(model: NominalModel, h: float, extra_delay: float = 0.0):
     disc = discretize(model.plant, h, model.input_delay + extra_delay)
     a, _ = delayed_arx_polynomials(disc, model.plant.C)
     return a, disc.whole_samples
+
+
+def block_spans(n: int, blocks: int = BLOCKS, max_samples: int = 2 * MAX_FIT) -> list[tuple[int, int]]:
+    """``(start, stop)`` of the contiguous blocks the diagnosis fits and judges.
+
+    A record of at most ``max_samples`` is cut into ``blocks`` equal blocks
+    end to end; a longer one is thinned by whole blocks of
+    ``max_samples / blocks`` samples spread evenly over it, the first at the
+    record's start and the last at its end.
+
+    Examples
+    --------
+    >>> block_spans(80, blocks=4)
+    [(0, 20), (20, 40), (40, 60), (60, 80)]
+    >>> block_spans(1000, blocks=2, max_samples=100)
+    [(0, 50), (950, 1000)]
+    """
+    blocks = max(1, min(int(blocks), n // 5))
+    if n <= max_samples:
+        edges = np.linspace(0, n, blocks + 1).round().astype(int)
+        return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    bl = max_samples // blocks
+    starts = np.linspace(0, n - bl, blocks).round().astype(int)
+    return [(int(a), int(a) + bl) for a in starts]
+
+
+def _sse(r) -> float:
+    return float(np.asarray(r) @ np.asarray(r))
+
+
+def _middle(n: int) -> tuple[int, int]:
+    n_est = n // 2
+    return max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT)
+
+
+def _unexplained(model: NominalModel, data: Dataset, full: Segment, y_model: np.ndarray, rt) -> dict:
+    """``{}`` when the model's residual passes both ``resid`` tests; else the tests and the missing terms."""
+    if rt.white and rt.independent:
+        return {}
+    r = data.y - y_model
+    disc = discretize(model.plant, data.h, model.input_delay)
+    d = disc.whole_samples
+    frac = discretize(model.plant, data.h, model.input_delay - d * data.h) if d else disc
+    a, b = delayed_arx_polynomials(frac, model.plant.C)
+    regs = input_side_regressors(data.u, y_model, data.h, b, a, d)
+    base = np.column_stack([np.ones(len(data)), full.free(model.plant)])
+    terms = frols(r, regs, base=base)
+    return {"white": bool(rt.white), "independent": bool(rt.independent), "acf_outside": rt.acf_outside,
+            "xcf_outside": rt.xcf_outside, "terms": [{"term": t.term, "err": t.err} for t in terms]}
 
 
 def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, progress=None) -> Diagnosis:
@@ -95,39 +152,56 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     # level and velocity of the simulated (noise-free) output: the measured one shares the residual's noise
     corr = signal_correlations(e, data.u, y_nom, max_lag=d_nom + len(a_nom) + 1)
     rtest = resid_test(res, data.u)
-    # 2. estimation and validation parts
-    n_est = n // 2
-    est = _segment(model, data, max(0, n_est - MAX_FIT), n_est)
-    val = _segment(model, data, n_est, min(n, n_est + MAX_FIT))
-    y0_val = predict(val)
-    r0_val = val.y - y0_val
+    # 2. blocked cross-validation: contiguous blocks spread over the whole record (the start included),
+    # alternately in two folds; each fold's candidates are fitted on the other fold and judged on it
+    spans = block_spans(n)
+    blocks = [_segment(model, data, a, b) for a, b in spans]
+    folds = [join(blocks[i::2]) for i in range(2)]
+    judged = join([folds[0], folds[1]] if len(blocks) > 1 else blocks)
+    y_judged = np.concatenate([f.y for f in folds])
+    y0_folds = [predict(f) for f in folds]
+    fold_sse0 = [_sse(f.y - y) for f, y in zip(folds, y0_folds)]
+    y0_val = np.concatenate(y0_folds)
+    r0_val = y_judged - y0_val
     sse0 = float(r0_val @ r0_val)
     n_eff = effective_samples(r0_val)
-    fit_before = fit_percent(val.y, y0_val)
+    fit_before = fit_percent(y_judged, y0_val)
     fitted = {}
     results = []
     hetero_p = 1.0
     for name in candidates:
         hooks = registered(name)
-        f = fit_candidate(name, est)
+        fits = [fit_candidate(name, folds[1 - i]) for i in range(2)]
         if progress is not None:
             progress(name)
-        if f is None:
+        if any(f is None for f in fits):
             continue
-        yv, facts = hooks.predict(f, val)
-        rv = val.y - yv
-        sse = hooks.held_out_sse(f, float(rv @ rv), sse0, val.n)
-        sc = score(sse0, sse, hooks.complexity(f, facts), n_eff)
+        try:
+            parts = [hooks.predict(fits[i], folds[i])[0] for i in range(2)]
+        except (EffectError, np.linalg.LinAlgError, ValueError):
+            continue  # the fitted model cannot run on the other fold (diverges): not a candidate
+        yv = np.concatenate(parts)
+        rv = y_judged - yv
+        if not np.all(np.isfinite(rv)):
+            continue
+        sse = hooks.held_out_sse(fits[0], float(rv @ rv), sse0, rv.size)
+        sc = score(sse0, sse, hooks.complexity(fits[0], {}), n_eff)
         eligible, note = True, ""
         if sse > (1.0 - MIN_GAIN) * sse0:
             note = f"removes less than {100 * MIN_GAIN:.0f} % of the residual energy"
-        fitted[name] = (f, yv)
-        results.append([name, f, fit_percent(val.y, yv), sc, eligible, note])
+        elif len(blocks) > 1:
+            # a real effect improves both folds; one that helps one fold and hurts the other fits noise
+            worse = [i for i in range(2) if hooks.held_out_sse(fits[i], _sse(folds[i].y - parts[i]), fold_sse0[i],
+                                                                folds[i].n) > fold_sse0[i]]
+            if worse:
+                note = "improves one fold of the cross-validation and worsens the other"
+        fitted[name] = (fits[0], yv)
+        results.append([name, fits[0], fit_percent(y_judged, yv), sc, eligible, note])
     # evidence for telling a variable delay from a constant one, from the first fitted delay candidate
     delayed = [fitted[r[0]][0] for r in results if registered(r[0]).delay_evidence]
     if delayed:
         tau = registered(delayed[0].effect).delay_of(delayed[0])
-        both = _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT))
+        both = _segment(model, data, *_middle(n))
         rb = both.y - predict(both, (DeadTime(tau),))
         a_d, d_d = _denominator(model, h, tau)
         du = np.diff(both.u, prepend=both.u[0])
@@ -139,12 +213,20 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         if float(rb @ rb) > 1e-20 * float(both.y @ both.y):  # an exact fit has no variance to test
             hetero_p = heteroscedasticity(rb, du, list(range(1 + d_d, 2 + order + d_d)), ma_order=0)
     ctx = EvidenceContext(h, hetero_p, n_eff)
+    ranges = Ranges.of(data.u, data.y, h)
     rows = []
+    implausible = []
     for r in results:
         hooks = registered(r[0])
         ok, why = hooks.evidence(r[1], ctx)
         if not ok:
             r[4], r[5] = False, why
+        bad = hooks.implausible(r[1].parameters, ranges)
+        if bad:
+            # not physical: never reported as a finding (issue 11 item 6); the explanation says why
+            r[4], r[5] = False, f"implausible: {bad}"
+            if np.isfinite(r[3]) and r[3] > 0:
+                implausible.append((r[0], bad))
         s = r[3]
         # evidence bonuses count only for a candidate that already pays its way
         if r[4] and not r[5] and np.isfinite(s) and s > 0:
@@ -156,21 +238,28 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         cands = [best] + [c for c in cands if c is not best]  # the chosen candidate ranks first
     evidence_kwargs = dict(windows=tuple(windows), correlations=corr, resid=rtest, hetero_p=hetero_p,
                            lattice=lattice_step(data.y), n_eff=n_eff)
+    first = blocks[0]
     if best is None:
         ev = Evidence(resid_after=None, **evidence_kwargs)
         rejected = cands[0] if cands else None
-        text = explain("none", {}, fit_before, fit_before, ev, located, h, best_rejected=rejected)
+        unexplained = _unexplained(model, data, full, y_nom, rtest)
+        text = explain("none", {}, fit_before, fit_before, ev, located, h, best_rejected=rejected,
+                       implausible=implausible, unexplained=unexplained)
+        x0 = predict_state(first)[1]
         return Diagnosis(False, "none", {}, text, tuple(located), fit_before, fit_before, tuple(cands), ev,
-                         tuple(full.base_effects()), data.t, data.u, data.y, y_nom, y_nom, n_est)
+                         tuple(full.base_effects()), data.t, data.u, data.y, y_nom, y_nom, spans[0][1],
+                         x0=tuple(float(v) for v in x0), unexplained=unexplained)
     f, yv = fitted[best.effect]
-    # selected on the held-out half; an effect may then re-estimate its parameters on the estimation and
-    # validation parts together (packet_loss: twice the observable commands); fit_after stays the held-out
-    # fit of the estimation-half model
-    f = registered(best.effect).refit(f, _segment(model, data, max(0, n_est - MAX_FIT), min(n, n_est + MAX_FIT)))
+    # selected on held-out blocks; the parameters are then re-estimated on all the judged blocks (select on
+    # held-out data, then refit on all of it); fit_after stays the cross-validated held-out fit
+    f = registered(best.effect).refit(f, judged)
     params = dict(f.parameters)
     y_aug, _ = predict_candidate(f, full)
+    x0 = predict_state(first, f.effects, refine=True)[1]
     ev = Evidence(resid_after=resid_test(data.y - y_aug, data.u), **evidence_kwargs)
-    text = explain(best.effect, params, fit_before, best.fit, ev, located, h)
+    unexplained = _unexplained(model, data, full, y_aug, ev.resid_after)
+    text = explain(best.effect, params, fit_before, best.fit, ev, located, h, implausible=implausible,
+                   unexplained=unexplained)
     return Diagnosis(True, best.effect, params, text, tuple(located), fit_before, best.fit,
                      tuple(cands), ev, tuple(full.base_effects()) + tuple(f.effects), data.t, data.u, data.y,
-                     y_nom, y_aug, n_est)
+                     y_nom, y_aug, spans[0][1], x0=tuple(float(v) for v in x0), unexplained=unexplained)

@@ -9,6 +9,13 @@
     den = [1.0, 0.05]
     input_delay = 0.0   # optional, seconds
 
+    [[effects]]         # optional: effects that are part of the model (an exported
+    name = "dead_zone"  # augmented model, ``diagnose --export-model``)
+    width = 0.1
+
+    [initial_state]     # optional: the exporting diagnosis's x0 (informative)
+    x0 = [0.0]
+
 Every error is a :class:`DataError` (a ``ValueError``) naming the file and
 the field.
 """
@@ -23,10 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from jitterloop.analysis.recording import RecordingError, runlogs
+from jitterloop.plant.effects import EffectError, make_effect
 from jitterloop.plant.lti import LtiPlant, PlantError
 
-__all__ = ["DataError", "Dataset", "NominalModel", "load_data", "load_csv", "load_mcap", "load_model", "dataset_from_arrays",
-           "MAX_MODEL_ORDER"]
+__all__ = ["DataError", "Dataset", "NominalModel", "load_data", "load_csv", "load_mcap", "load_model", "model_toml",
+           "dataset_from_arrays", "MAX_MODEL_ORDER"]
 
 #: Highest order of a nominal model (a 21st-order polynomial's roots are numerically meaningless here).
 MAX_MODEL_ORDER = 20
@@ -210,11 +218,19 @@ class NominalModel:
     input_delay : float
         Known input delay (s), part of the nominal simulation.
     source : str
+    effects : tuple of Effect
+        Effects that are part of the model (an exported augmented model,
+        ``[[effects]]`` tables); simulated with the plant every time.
+    x0 : tuple of float
+        The initial state the exporting diagnosis fitted (``[initial_state]``;
+        informative: a diagnosis fits its own).
     """
 
     plant: LtiPlant
     input_delay: float = 0.0
     source: str = "model"
+    effects: tuple = ()
+    x0: tuple = ()
 
 
 def load_model(path) -> NominalModel:
@@ -248,4 +264,52 @@ def load_model(path) -> NominalModel:
         lti = LtiPlant(tuple(float(c) for c in plant["num"]), tuple(float(c) for c in plant["den"]))
     except PlantError as exc:
         raise DataError(f"{path}: plant: {exc}") from None
-    return NominalModel(lti, float(delay), str(path))
+    effects = []
+    tables = doc.get("effects", [])
+    if not isinstance(tables, list):
+        raise DataError(f"{path}: effects: expected [[effects]] tables with a name and parameters")
+    for i, tab in enumerate(tables):
+        if not isinstance(tab, dict) or not isinstance(tab.get("name"), str):
+            raise DataError(f"{path}: effects[{i}]: expected a table with name = \"effect\" and its parameters")
+        params = {k: v for k, v in tab.items() if k != "name"}
+        try:
+            effects.append(make_effect(tab["name"], **params))
+        except EffectError as exc:
+            raise DataError(f"{path}: effects[{i}]: {exc}") from None
+    x0 = doc.get("initial_state", {}).get("x0", []) if isinstance(doc.get("initial_state", {}), dict) else None
+    if not isinstance(x0, list) or not all(isinstance(c, (int, float)) for c in x0):
+        raise DataError(f"{path}: initial_state.x0: expected a list of numbers, got {x0!r}")
+    return NominalModel(lti, float(delay), str(path), tuple(effects), tuple(float(c) for c in x0))
+
+
+def model_toml(model: NominalModel, effects=(), x0=(), comment: str = "") -> str:
+    """``MODEL.toml`` text of ``model`` plus ``effects`` and ``x0``, in the format :func:`load_model` reads.
+
+    Effects already in ``model`` are written first, then ``effects``.
+
+    Examples
+    --------
+    >>> from jitterloop.plant.effects import DeadZone
+    >>> print(model_toml(NominalModel(LtiPlant((2.0,), (0.5, 1.0))), [DeadZone(0.1)], [0.5]))
+    [plant]
+    num = [4.0]
+    den = [1.0, 2.0]
+    input_delay = 0.0
+    <BLANKLINE>
+    [[effects]]
+    name = "dead_zone"
+    width = 0.1
+    <BLANKLINE>
+    [initial_state]
+    x0 = [0.5]
+    <BLANKLINE>
+    """
+    lines = [f"# {line}" for line in comment.splitlines()]
+    p = model.plant
+    lines += ["[plant]", f"num = {[float(v) for v in p.num]!r}", f"den = {[float(v) for v in p.den]!r}",
+              f"input_delay = {float(model.input_delay)!r}", ""]
+    for e in tuple(model.effects) + tuple(effects):
+        lines += ["[[effects]]", f'name = "{e.name}"'] + [f"{k} = {float(v)!r}" for k, v in e.parameters.items()]
+        lines.append("")
+    lines += ["[initial_state]", f"x0 = {[float(v) for v in x0]!r}", ""]
+    return "\n".join(lines)

@@ -21,8 +21,38 @@ _SIGNAL = {
 }
 
 
-def explain(effect, params, fit_before, fit_after, evidence, located, h, best_rejected=None) -> str:
-    """The ``explanation`` string of ``OUT.json``."""
+def _rejected(implausible) -> str:
+    if not implausible:
+        return ""
+    parts = "; ".join(f"{name} ({why})" for name, why in implausible)
+    return f" Rejected as not physical although they fit better: {parts}."
+
+
+def _still(unexplained, after: str) -> str:
+    if not unexplained:
+        return ""
+    fails = []
+    if not unexplained["white"]:
+        fails.append(f"not white ({unexplained['acf_outside']} of 25 autocorrelation lags outside the 99 % band)")
+    if not unexplained["independent"]:
+        fails.append(f"correlated with the input ({unexplained['xcf_outside']} of 51 lags outside)")
+    text = f" Still unexplained: the residual of the {after} is {' and '.join(fails)}"
+    terms = unexplained.get("terms") or []
+    if terms:
+        named = ", then ".join(f"{t['term']} ({100 * t['err']:.0f} % of the rest)" for t in terms)
+        text += f"; the strongest missing term at the plant input (sparse regression, FROLS) is {named}"
+    return text + "."
+
+
+def explain(effect, params, fit_before, fit_after, evidence, located, h, best_rejected=None, implausible=(),
+            unexplained=None) -> str:
+    """The ``explanation`` string of ``OUT.json``.
+
+    ``implausible`` lists ``(effect, reason)`` of candidates that scored but
+    whose parameters no physical system has; they are named as rejected.
+    ``unexplained`` (the ``OUT.json`` object) says what the model's residual
+    still fails and which missing term would explain most of it.
+    """
     r = evidence.resid
     test = (
         f"the nominal residual is {'white' if r.white else 'not white'} ({r.acf_outside} of 25 autocorrelation lags "
@@ -41,6 +71,11 @@ def explain(effect, params, fit_before, fit_after, evidence, located, h, best_re
         if best_rejected is not None:
             extra = (f" The best candidate, {best_rejected.effect}, reaches {best_rejected.fit:.1f} % on held-out data, "
                      "not more than the noise explains.")
+        extra += _rejected(implausible)
+        if unexplained and unexplained.get("terms"):
+            t = unexplained["terms"][0]
+            extra += (f" The strongest missing term at the plant input (sparse regression, FROLS) is {t['term']} "
+                      f"({100 * t['err']:.0f} % of the residual).")
         if r.white and r.independent:
             return (f"No mismatch beyond the noise: no candidate effect improves the held-out fit "
                     f"({fit_before:.1f} %) enough to pay for its parameters; {test}.{extra}")
@@ -52,4 +87,6 @@ def explain(effect, params, fit_before, fit_after, evidence, located, h, best_re
             f"Evidence: {test}; {follows}{where}. Adding it raises the held-out fit from {fit_before:.1f} % "
             f"to {fit_after:.1f} %.")
     text += hooks.remark(params, evidence)
+    text += _rejected(implausible)
+    text += _still(unexplained, "augmented model")
     return text

@@ -1,4 +1,4 @@
-"""The measured data sets of ``shared/data/real`` and their nominal linear models.
+"""The measured data sets (copied from ``shared/data/real`` into ``data/real/``) and their nominal linear models.
 
 Each nominal model is an output-error fit (:func:`fit_output_error`): a
 continuous-time transfer function of the stated order whose *free-run
@@ -25,7 +25,8 @@ from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predic
 
 __all__ = ["RealDataset", "REAL_DATASETS", "REAL_ROOT", "fit_output_error"]
 
-REAL_ROOT = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
+#: The copies inside the package (``analysis/diagnose/data/real/``, each with its README: source, citation).
+REAL_ROOT = Path(__file__).resolve().parent / "data" / "real"
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,16 @@
     {"mismatch": bool, "effect": str, "parameters": {name: value},
      "explanation": str, "located": [{"t_start": s, "t_end": s}, ...],
      "fit_before": %, "fit_after": %,
-     "candidates": [{"effect": str, "parameters": {...}, "fit": %, "score": float}, ...]}
+     "candidates": [{"effect": str, "parameters": {...}, "fit": %, "score": float}, ...],
+     "x0": [state at the first sample, ...],
+     "unexplained": {} or {"white", "independent", "acf_outside", "xcf_outside",
+                          "terms": [{"term": str, "err": share}, ...]}}
+
+``x0`` and ``unexplained`` are new (issue 11): the chosen model's initial
+state, in the convention of
+:func:`jitterloop.analysis.diagnose.simulation.predict_state`; and, when the
+chosen model's residual still fails a ``resid`` test, the tests and the
+strongest missing terms (:mod:`jitterloop.analysis.diagnose.missing`).
 """
 
 from __future__ import annotations
@@ -20,7 +29,8 @@ from jitterloop.analysis.diagnose.residual import ResidTest
 
 __all__ = ["CandidateResult", "Evidence", "Diagnosis", "JSON_KEYS"]
 
-JSON_KEYS = ("mismatch", "effect", "parameters", "explanation", "located", "fit_before", "fit_after", "candidates")
+JSON_KEYS = ("mismatch", "effect", "parameters", "explanation", "located", "fit_before", "fit_after", "candidates",
+             "x0", "unexplained")
 
 
 def _num(v: float) -> float | None:
@@ -119,6 +129,8 @@ class Diagnosis:
     y_nominal: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     y_augmented: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     val_start: int = 0
+    x0: tuple = ()
+    unexplained: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The ``OUT.json`` object."""
@@ -131,6 +143,8 @@ class Diagnosis:
             "fit_before": _num(self.fit_before),
             "fit_after": _num(self.fit_after),
             "candidates": [c.to_dict() for c in self.candidates],
+            "x0": [_num(v) for v in self.x0],
+            "unexplained": self.unexplained,
         }
 
     def to_json(self, indent: int | None = 2) -> str:

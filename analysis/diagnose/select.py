@@ -44,8 +44,10 @@ MIN_GAIN = 0.05
 HETERO_P = 0.001
 #: A significant delay variation picks ``variable_delay`` over a candidate that
 #: scores at most ``TIE ln(n_eff)`` better (a short actuator lag fits like a
-#: short mean delay; only the variation tells them apart).
-TIE = 1.0
+#: short mean delay; only the variation tells them apart). 2 since the blocked
+#: cross-validation judges every sample once, twice the held-out samples of the
+#: former half split (1 then): score differences doubled, and so does the bonus.
+TIE = 2.0
 
 
 def score(sse0: float, sse: float, k: float, n_eff: float) -> float:

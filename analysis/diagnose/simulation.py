@@ -3,10 +3,13 @@
 The nominal model applies ``u`` with a zero-order hold from each sample
 instant plus ``input_delay``, and runs free from an initial state estimated
 from the data: ``y = y_forced + O x0`` is linear in ``x0``, so ``x0`` is the
-least-squares fit over the segment (no other use of the measured ``y``). The
-input before the first sample is taken as ``u[0]``; ``x0`` absorbs the rest
-of the unknown past. For a force effect (Coulomb friction) the initial state
-is the linear estimate and the hybrid simulation runs from it.
+least-squares fit over the segment (no other use of the measured ``y``),
+for every candidate model separately (its own augmented state). The input
+before the first sample is taken as ``u[0]``; ``x0`` absorbs the rest of
+the unknown past. For a force effect (Coulomb friction) the initial state
+starts from the linear estimate and is refined on the hybrid simulation
+(:func:`predict_state`). Blocks of one record (:func:`join`) each get their
+own initial state.
 """
 
 from __future__ import annotations
@@ -14,9 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from jitterloop.plant.effects import (
     DeadTime,
+    EffectError,
     SensorOffset,
     apply_outputs,
     augmented_plant,
@@ -29,7 +34,7 @@ from jitterloop.plant.effects.output_saturation import OutputSaturation
 from jitterloop.plant.discretize import discretize
 from jitterloop.plant.lti import LtiPlant
 
-__all__ = ["fit_percent", "Segment", "predict"]
+__all__ = ["fit_percent", "Segment", "predict", "predict_state", "join"]
 
 
 def fit_percent(y, yhat) -> float:
@@ -62,6 +67,10 @@ class Segment:
         Nominal known delay (s).
     t0 : float
         Time of the first sample.
+    parts : tuple of Segment
+        The blocks of a :func:`join`.
+    extra : tuple of Effect
+        Effects that are part of the nominal model (an exported model).
     """
 
     plant: LtiPlant
@@ -70,14 +79,22 @@ class Segment:
     y: np.ndarray
     input_delay: float = 0.0
     t0: float = 0.0
+    parts: tuple = ()
+    extra: tuple = ()
     _O: dict = field(default_factory=dict, repr=False)
 
     @property
     def n(self) -> int:
         return int(self.u.size)
 
+    @property
+    def pieces(self) -> tuple:
+        """The contiguous segments this one is made of (itself when contiguous)."""
+        return self.parts or (self,)
+
     def base_effects(self) -> list:
-        return [DeadTime(self.input_delay)] if self.input_delay > 0 else []
+        """The nominal model's own effects: its input delay, then the model's ``extra`` effects."""
+        return ([DeadTime(self.input_delay)] if self.input_delay > 0 else []) + list(self.extra)
 
     def free(self, plant: LtiPlant) -> np.ndarray:
         key = (plant.num, plant.den)
@@ -85,6 +102,21 @@ class Segment:
             Phi = discretize(plant, self.h).Phi
             self._O[key] = free_response(Phi, plant.C, self.n)
         return self._O[key]
+
+
+def join(segments) -> Segment:
+    """Several contiguous blocks of one record as one segment.
+
+    ``u`` and ``y`` are the blocks' samples end to end; :func:`predict` runs
+    each block on its own, from its own fitted initial state, and puts the
+    predictions end to end (nothing is simulated across a gap).
+    """
+    segments = tuple(p for s in segments for p in s.pieces)  # blocks of blocks: flat
+    if len(segments) == 1:
+        return segments[0]
+    s0 = segments[0]
+    return Segment(s0.plant, s0.h, np.concatenate([s.u for s in segments]), np.concatenate([s.y for s in segments]),
+                   s0.input_delay, s0.t0, parts=segments, extra=s0.extra)
 
 
 def _x0_fit(O: np.ndarray, target: np.ndarray, mask=None) -> np.ndarray:
@@ -100,11 +132,39 @@ def predict(seg: Segment, effects=(), lost=None) -> np.ndarray:
     Parameters
     ----------
     seg : Segment
+        One contiguous segment, or blocks made by :func:`join` (each block
+        with its own initial state).
     effects : sequence of Effect
         Added to the nominal model (its input delay included automatically).
     lost : ndarray of bool, optional
         Loss mask for a packet-loss effect.
     """
+    return predict_state(seg, effects, lost=lost)[0]
+
+
+def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`predict` and the fitted initial state of the (first) block.
+
+    The state convention: ``x0`` is the state of
+    ``augmented_plant(seg.plant, effects)`` at the block's first sample
+    (the observable-canonical realisation of :class:`jitterloop.plant.lti.LtiPlant`
+    for the plant's own states, then one state per plant-stage effect such
+    as an actuator lag), with the input before that sample taken as
+    ``u[0]``. For a linear model it is the least-squares fit of
+    ``y = y_forced + O x0``. With a force effect (friction), the linear
+    estimate is the start and, with ``refine``, ``x0`` is then refined by
+    least squares on the hybrid simulation itself (the linear model's
+    ``x0`` is wrong for it when the nominal misfit is large).
+
+    Returns
+    -------
+    y : ndarray
+    x0 : ndarray
+    """
+    if seg.parts:
+        outs = [predict_state(s, effects, lost=None if lost is None else lost[a:a + s.n], refine=refine)
+                for s, a in zip(seg.parts, np.cumsum([0] + [s.n for s in seg.parts[:-1]]))]
+        return np.concatenate([o[0] for o in outs]), outs[0][1]
     effects = seg.base_effects() + list(effects)
     st = split_stages(effects)
     u_init = float(seg.u[0])
@@ -116,15 +176,34 @@ def predict(seg: Segment, effects=(), lost=None) -> np.ndarray:
             if mask.sum() < 4:
                 mask = None
     if st["force"]:
-        lin = [e for e in effects if e.stage != "force"]
-        p = augmented_plant(seg.plant, lin)
-        r = sampled_response(seg.plant, seg.h, seg.u, [e for e in lin if e.stage != "output"], lost=lost,
+        # the linear estimate: the augmented plant (with a force effect's linear part, e.g. a viscous term)
+        # without the nonlinear force
+        p = augmented_plant(seg.plant, effects)
+        r = sampled_response(p, seg.h, seg.u, [e for e in effects if e.stage in ("schedule", "input")], lost=lost,
                              u_init=u_init, O=seg.free(p))
         x0 = _x0_fit(r.O, seg.y - offset - r.y_forced, mask)
-        run = simulate(seg.plant, seg.h, seg.u, [e for e in effects if e.stage != "output"], x0=x0, u_init=u_init)
-        return apply_outputs(effects, run.y)
+        dyn = [e for e in effects if e.stage != "output"]
+
+        def run(x):
+            return apply_outputs(effects, simulate(seg.plant, seg.h, seg.u, dyn, x0=x, u_init=u_init).y)
+
+        if refine:
+            keep = np.ones(seg.n, bool) if mask is None else mask
+            scale = np.maximum(np.abs(x0), 1e-6 * (np.ptp(seg.y) or 1.0))
+            def res(x):
+                try:
+                    r = (seg.y - run(x))[keep]
+                except (EffectError, np.linalg.LinAlgError):
+                    return np.full(int(keep.sum()), 1e6 * (np.std(seg.y) + 1.0))
+                return r if np.all(np.isfinite(r)) else np.full(r.size, 1e6 * (np.std(seg.y) + 1.0))
+
+            r_lin = res(x0)
+            out = least_squares(res, x0, x_scale=scale, max_nfev=4 * (x0.size + 1))
+            if out.fun @ out.fun < r_lin @ r_lin:
+                x0 = out.x
+        return run(x0), x0
     p = augmented_plant(seg.plant, effects)
     r = sampled_response(seg.plant, seg.h, seg.u, [e for e in effects if e.stage != "output"], lost=lost,
                          u_init=u_init, O=seg.free(p))
     x0 = _x0_fit(r.O, seg.y - offset - r.y_forced, mask)
-    return apply_outputs(effects, r.output(x0))
+    return apply_outputs(effects, r.output(x0)), x0

@@ -6,6 +6,9 @@ interface (stages ``schedule``, ``input``, ``plant``, ``force``, ``output``).
 """
 
 from jitterloop.plant.effects.actuator_lag import ActuatorLag
+from jitterloop.plant.effects.asymmetric_friction import AsymmetricFriction
+from jitterloop.plant.effects.input_offset import InputOffset
+from jitterloop.plant.effects.state_nonlinearity import StateNonlinearity
 from jitterloop.plant.effects.backlash import Backlash
 from jitterloop.plant.effects.base import STAGES, Effect, EffectError
 from jitterloop.plant.effects.coulomb_friction import STUCK, CoulombFriction
@@ -37,7 +40,7 @@ __all__ = [
     "Effect", "EffectError", "STAGES",
     "VariableDelay", "DeadTime", "Saturation", "DeadZone", "Backlash", "CoulombFriction", "STUCK",
     "Quantization", "ActuatorLag", "GainMismatch", "SensorOffset", "PacketLoss", "hold_lost",
-    "OutputSaturation", "StaticOutputNonlinearity",
+    "OutputSaturation", "StaticOutputNonlinearity", "InputOffset", "AsymmetricFriction", "StateNonlinearity",
     "EFFECTS", "VOCABULARY", "effect_class", "make_effect",
     "EffectRun", "EffectStepper", "SampledResponse", "simulate", "sampled_response", "simulate_sampled",
     "augmented_plant", "apply_outputs", "free_response", "split_stages",

@@ -168,12 +168,18 @@ class CoulombFriction(Effect):
 
     # -- the hybrid flow ---------------------------------------------------------------
 
+    @property
+    def levels(self) -> tuple[float, float]:
+        """``(fc_pos, fc_neg)``: the friction magnitude against positive and negative velocity."""
+        return (self.fc, self.fc)
+
     def _decide(self, plant, cv, cvB, x, u) -> int:
         """Mode at zero velocity: stick if friction can hold the body, else slip."""
+        fp, fn = self.levels
         drive = cv @ plant.A @ x + cvB * u
-        if drive - cvB * self.fc > 0:
+        if drive - cvB * fp > 0:
             return 1
-        if drive + cvB * self.fc < 0:
+        if drive + cvB * fn < 0:
             return -1
         return STUCK
 
@@ -205,7 +211,7 @@ class CoulombFriction(Effect):
             full = t == 0.0
             if mode != STUCK:
                 s = float(mode)
-                ue = u - self.fc * s
+                ue = u - self.levels[0] if s > 0 else u + self.levels[1]
                 if full:
                     taus, Es, Gs = _grid(plant, float(dt), K)
                 else:
@@ -257,7 +263,12 @@ class CoulombFriction(Effect):
                 def force(xx):
                     return u + float(cv @ A @ xx) / cvB
 
-                g = np.array([self.fc - abs(force(xx)) for xx in xs])
+                fp, fn = self.levels
+
+                def margin(f, fp=fp, fn=fn):
+                    return min(fp - f, f + fn)
+
+                g = np.array([margin(force(xx)) for xx in xs])
                 hit = np.flatnonzero(g < 0.0)
                 if hit.size == 0:
                     x = xs[-1]
@@ -266,7 +277,7 @@ class CoulombFriction(Effect):
                 lo = 0.0 if j == 0 else float(taus[j - 1])
 
                 def guard_s(tt, x=x):
-                    return self.fc - abs(force(_stuck_step(plant, cv_key, float(tt)) @ x))
+                    return margin(force(_stuck_step(plant, cv_key, float(tt)) @ x))
 
                 if guard_s(lo) < 0:
                     mode = int(np.sign(force(x)))
@@ -275,5 +286,5 @@ class CoulombFriction(Effect):
                 x = _stuck_step(plant, cv_key, float(tau_star)) @ x
                 t += tau_star
                 f = force(x)
-                mode = 1 if f > 0 else -1
+                mode = 1 if f > 0.5 * (fp - fn) else -1
         return x, mode

@@ -13,6 +13,9 @@ from jitterloop.plant.effects.coulomb_friction import CoulombFriction
 from jitterloop.plant.effects.dead_time import DeadTime
 from jitterloop.plant.effects.dead_zone import DeadZone
 from jitterloop.plant.effects.gain_mismatch import GainMismatch
+from jitterloop.plant.effects.input_offset import InputOffset
+from jitterloop.plant.effects.asymmetric_friction import AsymmetricFriction
+from jitterloop.plant.effects.state_nonlinearity import StateNonlinearity
 from jitterloop.plant.effects.output_nonlinearity import StaticOutputNonlinearity
 from jitterloop.plant.effects.output_saturation import OutputSaturation
 from jitterloop.plant.effects.packet_loss import PacketLoss
@@ -24,7 +27,7 @@ from jitterloop.plant.effects.variable_delay import VariableDelay
 __all__ = ["EFFECTS", "VOCABULARY", "make_effect", "effect_class"]
 
 #: Every effect class by its vocabulary name, in the issue's order, then the
-#: output-side additions for real data.
+#: output-side additions for real data, then the physics of real rigs (issue 11).
 EFFECTS: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (
@@ -41,6 +44,9 @@ EFFECTS: dict[str, type[Effect]] = {
         PacketLoss,
         OutputSaturation,
         StaticOutputNonlinearity,
+        InputOffset,
+        AsymmetricFriction,
+        StateNonlinearity,
     )
 }
 

@@ -55,14 +55,19 @@ def split_stages(effects) -> dict[str, list[Effect]]:
             raise EffectError(f"expected an effect of a known stage ({', '.join(STAGES)}), got {e!r}")
         out[e.stage].append(e)
     if len(out["force"]) > 1:
-        raise EffectError("at most one force effect (coulomb_friction) per simulation")
+        raise EffectError("at most one force effect (coulomb_friction, asymmetric_friction, state_nonlinearity) per simulation")
     return out
 
 
 def augmented_plant(plant: LtiPlant, effects) -> LtiPlant:
-    """The plant with every plant-stage effect (actuator lag) in series."""
-    for e in split_stages(effects)["plant"]:
+    """The plant with every plant-stage effect (actuator lag) in series, then the linear part of a force
+    effect that has one (the viscous term of asymmetric friction), in the same state."""
+    st = split_stages(effects)
+    for e in st["plant"]:
         plant = e.augment(plant)
+    for e in st["force"]:
+        if hasattr(e, "augment"):
+            plant = e.augment(plant)
     return plant
 
 

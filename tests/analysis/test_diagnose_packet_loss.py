@@ -11,7 +11,8 @@ import itertools
 
 import numpy as np
 
-from jitterloop.analysis.diagnose.candidates import fit_candidate, loss_posteriors, loss_rate_ml
+from jitterloop.analysis.diagnose.candidates import fit_candidate, loss_posteriors, loss_rate_ml, predict_candidate, refit_loss_rate
+from jitterloop.analysis.diagnose.effects.packet_loss import expected_applied
 from jitterloop.analysis.diagnose.simulation import Segment, predict
 from jitterloop.plant.effects import PacketLoss, hold_lost, sampled_response
 from jitterloop.plant.lti import LtiPlant
@@ -105,29 +106,46 @@ def test_no_losses_in_noise_alone():
     assert f.parameters["loss_rate"] < 0.01 and f.extra["lost"] <= 2
 
 
-def test_reported_rate_is_refitted_on_the_whole_record():
-    """Open loop, steps held 4 samples, 12 % losses known: the reported rate against the realised share of
-    observable losses over the whole record; the selection (candidate row, fit_after) stays the estimation
-    half's."""
-    from jitterloop.analysis.diagnose import diagnose
-    from jitterloop.analysis.diagnose.data import NominalModel, dataset_from_arrays
-
+def test_rate_refitted_on_the_whole_record_matches_the_realised_share():
+    """Open loop, steps held 4 samples, 12 % losses known: the EM rate on the whole record (what a chosen
+    packet_loss reports) against the realised share of observable losses."""
     rng = np.random.default_rng(5)
     n = 1600
     u = np.repeat(rng.normal(0.0, 1.0, n // 4), 4)
     lost = rng.random(n) < 0.12
     lost[0] = False
     y = _lossy(u, lost, 0.02, rng)
-    d = diagnose(dataset_from_arrays(H * np.arange(n), u, y, None), NominalModel(MOTOR))
-    assert d.effect == "packet_loss"
     applied = hold_lost(u, lost, u[0])
     observable = np.concatenate([[False], applied[:-1] != u[1:]])
     whole = lost[observable].mean()
     half = n // 2
     est = fit_candidate("packet_loss", Segment(MOTOR, H, u[:half], y[:half]))
-    row = d.candidates[0]
-    assert row.effect == "packet_loss" and abs(row.parameters["loss_rate"] - est.parameters["loss_rate"]) < 1e-6
-    assert d.fit_after == row.fit  # the held-out fit of the estimation-half model
-    assert d.parameters["loss_rate"] != row.parameters["loss_rate"]
-    assert abs(d.parameters["loss_rate"] - whole) <= 0.1 * whole, (d.parameters, whole, est.parameters)
-    assert "re-estimated on the whole record" in d.explanation
+    f = refit_loss_rate(est, Segment(MOTOR, H, u, y))
+    assert abs(f.parameters["loss_rate"] - whole) <= 0.1 * whole, (f.parameters, whole, est.parameters)
+
+
+def test_held_out_prediction_decodes_nothing_from_the_outputs_it_is_judged_on():
+    """Outputs changed by pulses (as lost commands would leave) change the packet-loss prediction only
+    through the fitted initial state: no loss is decoded from the judged outputs."""
+    rng = np.random.default_rng(6)
+    n = 600
+    u = np.repeat(rng.normal(0.0, 1.0, n // 4), 4)
+    lost = rng.random(n) < 0.2
+    y = _lossy(u, lost, 0.02, rng)
+    f = fit_candidate("packet_loss", Segment(MOTOR, H, u, y))
+    y2 = y + np.where(rng.random(n) < 0.05, 0.5, 0.0)
+    a, _ = predict_candidate(f, Segment(MOTOR, H, u, y))
+    b, _ = predict_candidate(f, Segment(MOTOR, H, u, y2))
+    O = Segment(MOTOR, H, u, y).free(MOTOR)
+    diff = b - a
+    coef, *_ = np.linalg.lstsq(O, diff, rcond=None)
+    assert np.max(np.abs(diff - O @ coef)) < 1e-9
+    assert np.allclose(a, predict(Segment(MOTOR, H, expected_applied(u, f.parameters["loss_rate"]), y)))
+
+
+def test_expected_applied_input_is_the_mean_over_drawn_losses():
+    rng = np.random.default_rng(7)
+    u = rng.normal(0.0, 1.0, 40)
+    p = 0.3
+    draws = np.array([hold_lost(u, rng.random(u.size) < p, u[0]) for _ in range(20000)])
+    assert np.max(np.abs(draws.mean(axis=0) - expected_applied(u, p))) < 0.05

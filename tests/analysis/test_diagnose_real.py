@@ -11,7 +11,14 @@ from jitterloop.analysis.diagnose import diagnose, fit_percent
 from jitterloop.analysis.diagnose.real import REAL_DATASETS, REAL_ROOT
 from jitterloop.analysis.diagnose.simulation import Segment, predict
 
-pytestmark = pytest.mark.skipif(not REAL_ROOT.exists(), reason="shared/data/real not present")
+
+def test_real_data_ship_with_the_repository_and_their_readmes():
+    assert REAL_ROOT.is_dir() and "shared" not in REAL_ROOT.parts
+    for r in REAL_DATASETS.values():
+        for rel in {r.est, r.val}:
+            assert (REAL_ROOT / rel).is_file(), rel
+            readme = (REAL_ROOT / rel).parent / "README.md"
+            assert "Source" in readme.read_text() or "source" in readme.read_text(), readme
 
 
 def test_every_real_dataset_has_a_documented_nominal_model():

@@ -11,6 +11,7 @@ from jitterloop.analysis.diagnose.effects.base import (
     DiagnosisEffect,
     EvidenceContext,
     Fitted,
+    Ranges,
     register,
     registered,
 )
@@ -27,5 +28,8 @@ from jitterloop.analysis.diagnose.effects import sensor_offset as _sensor_offset
 from jitterloop.analysis.diagnose.effects import packet_loss as _packet_loss  # noqa: F401
 from jitterloop.analysis.diagnose.effects import output_saturation as _output_saturation  # noqa: F401
 from jitterloop.analysis.diagnose.effects import output_nonlinearity as _output_nonlinearity  # noqa: F401
+from jitterloop.analysis.diagnose.effects import input_offset as _input_offset  # noqa: F401
+from jitterloop.analysis.diagnose.effects import asymmetric_friction as _asymmetric_friction  # noqa: F401
+from jitterloop.analysis.diagnose.effects import state_nonlinearity as _state_nonlinearity  # noqa: F401
 
-__all__ = ["REGISTRY", "DiagnosisEffect", "EvidenceContext", "Fitted", "register", "registered"]
+__all__ = ["REGISTRY", "DiagnosisEffect", "EvidenceContext", "Fitted", "Ranges", "register", "registered"]

@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from jitterloop.plant.effects import EffectError
+from jitterloop.plant.effects import EffectError, sampled_response
 
-from jitterloop.analysis.diagnose.simulation import Segment, predict
+from jitterloop.analysis.diagnose.simulation import Segment, predict, predict_state
 
-__all__ = ["Fitted", "DiagnosisEffect", "REGISTRY", "register", "registered", "EvidenceContext",
-           "segment_sse", "scalar_fit", "u_scale"]
+__all__ = ["Fitted", "DiagnosisEffect", "Ranges", "GAIN_RANGE", "DELAY_SHARE", "REGISTRY", "register", "registered", "EvidenceContext",
+           "segment_sse", "scalar_fit", "u_scale", "forced_and_free"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,39 @@ class EvidenceContext:
     n_eff: float
 
 
+@dataclass(frozen=True)
+class Ranges:
+    """What a physically plausible parameter is judged against (issue 11 item 6).
+
+    Attributes
+    ----------
+    u_max : float
+        Largest ``|u|`` of the record (the input's range).
+    u_span, y_span : float
+        ``max - min`` of the input and of the measured output.
+    duration : float
+        Length of the record (s).
+    """
+
+    u_max: float
+    u_span: float
+    y_span: float
+    duration: float
+
+    @classmethod
+    def of(cls, u, y, h: float) -> "Ranges":
+        """The ranges of a record ``u``, ``y`` sampled every ``h``."""
+        u = np.asarray(u, float)
+        y = np.asarray(y, float)
+        return cls(float(np.max(np.abs(u))), float(np.ptp(u)), float(np.ptp(y)), float(u.size * h))
+
+
+#: Plausible ratio of a true to a nominal static gain.
+GAIN_RANGE = (0.1, 10.0)
+#: Largest plausible delay as a share of the record.
+DELAY_SHARE = 0.1
+
+
 class DiagnosisEffect:
     """Hooks of one effect in the diagnosis (override what differs).
 
@@ -103,8 +136,12 @@ class DiagnosisEffect:
         raise NotImplementedError
 
     def predict(self, fitted: Fitted, seg: Segment) -> tuple[np.ndarray, dict]:
-        """Free-run prediction on ``seg`` and per-segment facts (default: simulate the effects)."""
-        return predict(seg, fitted.effects), {}
+        """Free-run prediction on ``seg`` and per-segment facts (default: simulate the effects).
+
+        Every block gets the candidate's own initial state (refined on the
+        hybrid simulation for a force effect, :func:`..simulation.predict_state`).
+        """
+        return predict_state(seg, fitted.effects, refine=True)[0], {}
 
     def complexity(self, fitted: Fitted, facts: dict) -> float:
         """Parameters paid for in the score (default ``n_params``)."""
@@ -127,9 +164,17 @@ class DiagnosisEffect:
         """Score added to an eligible candidate with a positive score (default 0)."""
         return 0.0
 
+    def implausible(self, params: dict, ranges: Ranges) -> str:
+        """Why these parameter values are not physical ("" when they are; default: no limit).
+
+        A candidate with implausible values is not reported as a finding;
+        the explanation says what was rejected and why.
+        """
+        return ""
+
     def refit(self, fitted: Fitted, seg: Segment) -> Fitted:
-        """Re-estimate the chosen candidate on more data (default: keep it)."""
-        return fitted
+        """Re-estimate the chosen candidate on all judged data (default: fit again on ``seg``)."""
+        return self.fit(seg) or fitted
 
     # -- words -----------------------------------------------------------------------------
     def size(self, params: dict, h: float) -> str:
@@ -185,7 +230,7 @@ def segment_sse(seg: Segment, effects, lost=None) -> float:
     return v if np.isfinite(v) else float("inf")
 
 
-def scalar_fit(seg: Segment, make, grid) -> float:
+def scalar_fit(seg: Segment, make, grid, xtol: float = 1e-6) -> float:
     """Grid, then bounded Brent between the best point's neighbours.
 
     Parameters
@@ -195,6 +240,8 @@ def scalar_fit(seg: Segment, make, grid) -> float:
         ``make(value) -> effects``.
     grid : array_like
         Increasing trial values (guards against local minima).
+    xtol : float
+        Brent's tolerance relative to the bracket's upper end.
     """
     grid = np.asarray(grid, float)
     costs = np.array([segment_sse(seg, make(g)) for g in grid])
@@ -204,8 +251,30 @@ def scalar_fit(seg: Segment, make, grid) -> float:
     if hi <= lo:
         return float(grid[i])
     res = minimize_scalar(lambda v: segment_sse(seg, make(v)), bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-6 * max(abs(hi), 1e-12)})
+                          options={"xatol": xtol * max(abs(hi), abs(lo), 1e-12)})
     return float(res.x) if res.fun <= costs[i] else float(grid[i])
+
+
+def forced_and_free(seg: Segment) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal forced response and the block-diagonal free response of every block of ``seg``.
+
+    ``y = y_forced + O x0`` with one initial state per block (:func:`..simulation.join`);
+    the columns let a parameter that enters linearly be fitted jointly with
+    every block's initial state in closed form.
+    """
+    forced, frees = [], []
+    for part in seg.pieces:
+        r = sampled_response(part.plant, part.h, part.u, part.base_effects(), u_init=float(part.u[0]),
+                             O=part.free(part.plant))
+        forced.append(r.y_forced)
+        frees.append(r.O)
+    O = np.zeros((seg.n, sum(f.shape[1] for f in frees)))
+    i = j = 0
+    for f in frees:
+        O[i:i + f.shape[0], j:j + f.shape[1]] = f
+        i += f.shape[0]
+        j += f.shape[1]
+    return np.concatenate(forced), O
 
 
 def u_scale(seg: Segment) -> float:

@@ -11,7 +11,7 @@ import numpy as np
 
 from jitterloop.plant.effects import CoulombFriction, EffectError
 
-from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, scalar_fit, u_scale
+from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, register, scalar_fit, u_scale
 
 __all__ = ["CoulombFrictionHooks"]
 
@@ -36,6 +36,10 @@ class CoulombFrictionHooks(DiagnosisEffect):
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"fc": 0.8 * su * m}
+
+    def implausible(self, params, ranges: Ranges):
+        fc = params["fc"]
+        return "" if fc <= ranges.u_max else f"friction {fc:.4g} above the input's range (max |u| = {ranges.u_max:.4g})"
 
 
 register(CoulombFrictionHooks())

@@ -11,7 +11,7 @@ import numpy as np
 
 from jitterloop.plant.effects import DeadTime
 
-from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, EvidenceContext, Fitted, register, scalar_fit
+from jitterloop.analysis.diagnose.effects.base import DELAY_SHARE, DiagnosisEffect, EvidenceContext, Fitted, register, scalar_fit
 from jitterloop.analysis.diagnose.select import HETERO_P
 
 __all__ = ["DeadTimeHooks"]
@@ -43,6 +43,11 @@ class DeadTimeHooks(DiagnosisEffect):
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"delay": h * (0.3 + 2.7 * m)}
+
+    def implausible(self, params, ranges):
+        d = params["delay"]
+        lim = DELAY_SHARE * ranges.duration
+        return "" if d <= lim else f"delay {d:.4g} s over a tenth of the record ({lim:.4g} s)"
 
 
 register(DeadTimeHooks())

@@ -9,7 +9,7 @@ import numpy as np
 
 from jitterloop.plant.effects import DeadZone
 
-from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, scalar_fit, u_scale
+from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, register, scalar_fit, u_scale
 
 __all__ = ["DeadZoneHooks"]
 
@@ -27,6 +27,10 @@ class DeadZoneHooks(DiagnosisEffect):
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"width": 0.8 * su * m}
+
+    def implausible(self, params, ranges: Ranges):
+        w = params["width"]
+        return "" if w < ranges.u_max else f"dead zone {w:.4g} wider than the input's range (max |u| = {ranges.u_max:.4g})"
 
 
 register(DeadZoneHooks())

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from jitterloop.plant.effects import GainMismatch, sampled_response
+from jitterloop.plant.effects import GainMismatch
 
-from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
+from jitterloop.analysis.diagnose.effects.base import GAIN_RANGE, DiagnosisEffect, Fitted, forced_and_free, register
 
 __all__ = ["GainMismatchHooks"]
 
@@ -22,9 +22,8 @@ class GainMismatchHooks(DiagnosisEffect):
     what = "a wrong static gain"
 
     def fit(self, seg):
-        base = seg.base_effects()
-        r = sampled_response(seg.plant, seg.h, seg.u, base, u_init=float(seg.u[0]), O=seg.free(seg.plant))
-        M = np.column_stack([r.y_forced, r.O])
+        y_forced, O = forced_and_free(seg)
+        M = np.column_stack([y_forced, O])
         coef, *_ = np.linalg.lstsq(M, seg.y, rcond=None)
         g = float(coef[0]) if abs(coef[0]) > 1e-9 else 1e-9
         return Fitted(self.name, {"gain_ratio": g}, (GainMismatch(g),), 1)
@@ -34,6 +33,11 @@ class GainMismatchHooks(DiagnosisEffect):
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"gain_ratio": 1.0 + sign * 0.5 * m}
+
+    def implausible(self, params, ranges):
+        g = params["gain_ratio"]
+        lo, hi = GAIN_RANGE
+        return "" if lo <= g <= hi else f"gain ratio {g:.3g} outside {lo:g}-{hi:g}"
 
 
 register(GainMismatchHooks())

@@ -5,9 +5,10 @@ every command's loss (:func:`loss_posteriors`, the pulse each loss leaves in
 the next outputs against white noise) with the rate that maximises the
 marginal likelihood of that evidence (:func:`loss_rate_ml`), counting only
 commands whose loss would change the applied input; the prediction on other
-data uses the posterior-mean applied input. The candidate pays
-``ln(n_eff) / 2`` for every loss it decodes on the held-out part, and once
-chosen its rate is re-estimated on the whole record (:func:`refit_loss_rate`).
+data is the expected applied input under the fitted rate
+(:func:`expected_applied`): no candidate infers its latent inputs from the
+outputs it is judged on. Once chosen its rate is re-estimated on all the
+judged blocks (:func:`refit_loss_rate`).
 """
 
 from __future__ import annotations
@@ -22,9 +23,10 @@ from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
 from jitterloop.plant.effects import PacketLoss
 
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
-from jitterloop.analysis.diagnose.simulation import Segment, predict
+from jitterloop.analysis.diagnose.simulation import Segment, join, predict
 
-__all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml", "refit_loss_rate"]
+__all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml",
+           "refit_loss_rate", "expected_applied", "expected_segment"]
 
 
 def _pulse_response(seg: Segment, n: int) -> tuple[np.ndarray, int]:
@@ -137,7 +139,16 @@ def loss_posteriors(seg: Segment, p: float, sigma2: float, sweeps: int = 6) -> L
     sweeps : int
         Forward sweeps from ``q = 0``, the first at ``16 sigma^2`` then
         halving to ``sigma^2`` (:data:`_ANNEAL`).
+
+    Blocks of a record (:func:`..simulation.join`) are decoded block by
+    block and their posteriors put end to end (the noise variance is the
+    sample-weighted mean).
     """
+    if seg.parts:
+        posts = [loss_posteriors(part, p, sigma2, sweeps) for part in seg.parts]
+        w = np.array([part.n for part in seg.parts], float)
+        return LossPosterior(*(np.concatenate([getattr(q, f) for q in posts]) for f in ("q", "delta", "log_lr", "applied")),
+                             float(np.sum(w * [q.sigma2 for q in posts]) / w.sum()))
     g, d = _pulse_response(seg, min(seg.n, 4000))
     n, L = seg.n, g.size
     r = np.concatenate([seg.y - predict(seg), np.zeros(L + d + 2)])
@@ -201,6 +212,30 @@ def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2
                   {"sigma2": sigma2, "lost": int(lost.sum())})
 
 
+def expected_applied(u, p: float) -> np.ndarray:
+    """The expected applied input under i.i.d. losses of rate ``p`` (held value before: ``u[0]``).
+
+    ``E[u_a(k)] = (1 - p) u(k) + p E[u_a(k - 1)]``: the actuator holds the
+    last received value, so the mean is a first-order recursive average.
+
+    Examples
+    --------
+    >>> expected_applied([0.0, 1.0, 1.0], 0.5).tolist()
+    [0.0, 0.5, 0.75]
+    """
+    u = np.asarray(u, float)
+    zi = np.array([p * u[0]]) if u.size else None
+    return lfilter([1.0 - p], [1.0, -p], u, zi=zi)[0] if u.size else u
+
+
+def expected_segment(seg: Segment, p: float) -> Segment:
+    """``seg`` with its input replaced by :func:`expected_applied` (block by block)."""
+    if seg.parts:
+        return join([expected_segment(part, p) for part in seg.parts])
+    return Segment(seg.plant, seg.h, expected_applied(seg.u, p), seg.y, seg.input_delay, seg.t0,
+                   extra=seg.extra)
+
+
 def refit_loss_rate(fitted: Fitted, seg: Segment) -> Fitted:
     """The packet-loss candidate re-estimated by the same EM on ``seg`` (the whole record).
 
@@ -226,14 +261,11 @@ class PacketLossHooks(DiagnosisEffect):
         return _fit_packet_loss(seg)
 
     def predict(self, fitted, seg):
-        post = loss_posteriors(seg, fitted.parameters["loss_rate"], fitted.extra["sigma2"])
-        # the posterior-mean applied input is the minimum mean-square prediction given the data; the
-        # maximum-posterior mask would drop every loss below even odds, i.e. most small closed-loop ones
-        soft = Segment(seg.plant, seg.h, post.applied, seg.y, seg.input_delay, seg.t0)
-        return predict(soft), {"lost": int(np.sum(post.q > 0.5))}
-
-    def complexity(self, fitted, facts):
-        return fitted.n_params + 0.5 * facts.get("lost", 0)
+        # no peeking: on data it is judged on, the candidate may not decode which commands were lost from
+        # the very outputs it predicts (that absorbs any unmodelled dynamics); it predicts with the expected
+        # applied input under the fitted rate, E[u_a(k)] = (1 - p) u(k) + p E[u_a(k - 1)], from the outputs
+        # of no block at all
+        return predict(expected_segment(seg, fitted.parameters["loss_rate"])), {}
 
     def refit(self, fitted, seg):
         return refit_loss_rate(fitted, seg)
@@ -242,8 +274,8 @@ class PacketLossHooks(DiagnosisEffect):
         return f"about {100 * p['loss_rate']:.1f} % of commands lost"
 
     def remark(self, params, evidence):
-        return (" The rate is re-estimated on the whole record after selection; the fit after is the held-out "
-                "fit of the estimation-half model.")
+        return (" The rate is re-estimated on the whole judged record after selection; on held-out blocks the "
+                "model predicts with the expected applied input (no losses decoded from the outputs it is judged on).")
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"loss_rate": 0.04 + 0.3 * m}

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from jitterloop.plant.effects import SensorOffset, sampled_response
+from jitterloop.plant.effects import SensorOffset
 
-from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
+from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, forced_and_free, register
 
 __all__ = ["SensorOffsetHooks"]
 
@@ -22,15 +22,18 @@ class SensorOffsetHooks(DiagnosisEffect):
     what = "a constant sensor offset"
 
     def fit(self, seg):
-        base = seg.base_effects()
-        r = sampled_response(seg.plant, seg.h, seg.u, base, u_init=float(seg.u[0]), O=seg.free(seg.plant))
-        M = np.column_stack([np.ones(seg.n), r.O])
-        coef, *_ = np.linalg.lstsq(M, seg.y - r.y_forced, rcond=None)
+        y_forced, O = forced_and_free(seg)
+        M = np.column_stack([np.ones(seg.n), O])
+        coef, *_ = np.linalg.lstsq(M, seg.y - y_forced, rcond=None)
         c = float(coef[0])
         return Fitted(self.name, {"offset": c}, (SensorOffset(c),), 1)
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"offset": sign * 0.6 * sy * m}
+
+    def implausible(self, params, ranges: Ranges):
+        c = params["offset"]
+        return "" if abs(c) <= ranges.y_span else f"offset {c:.4g} larger than the output's span {ranges.y_span:.4g}"
 
 
 register(SensorOffsetHooks())

@@ -1,0 +1,122 @@
+"""State nonlinearity: cubic stiffness and cubic damping at the plant input (Duffing).
+
+What it models: a force ``-k3 y^3 - c3 v^3`` added to the plant input,
+``y`` the output and ``v`` its velocity (``dy/dt`` for a plant of relative
+degree two or more, ``y`` itself for a first-order plant). On the unit-mass
+oscillator ``1 / (s^2 + c s + k)`` this is Duffing's equation
+``x'' + c x' + k x + k3 x^3 = u`` (a hardening spring for ``k3 > 0``,
+softening for ``k3 < 0``), with cubic damping ``c3 x'^3`` added. What it
+omits: other polynomial orders (a quadratic, asymmetric spring), hysteresis
+and memory in the nonlinearity, and everything that is not a function of the
+output and its velocity.
+
+Method (not closed form: the flow is nonlinear): between input events the
+input is constant and the state is integrated by the classical fourth-order
+Runge-Kutta method on equal sub-steps, as many as keep the step times the
+norm of the local Jacobian ``A - B (3 k3 y^2 C + 3 c3 v^2 c_v)`` (a bound on it) at
+or below 0.1 (at least ``substeps``): a local error of about ``1e-7`` of the state per
+step. A test checks it against ``scipy.integrate.solve_ivp`` (DOP853, tight
+tolerances) on a fine grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import ClassVar
+
+import numpy as np
+
+from jitterloop.plant.lti import LtiPlant
+from jitterloop.plant.effects.base import Effect, EffectError, check_finite
+
+__all__ = ["StateNonlinearity"]
+
+#: Largest step times local-Jacobian norm of the Runge-Kutta sub-steps.
+RK_STEP = 0.1
+
+
+@lru_cache(maxsize=256)
+def _norm(plant: LtiPlant) -> float:
+    return float(np.linalg.norm(plant.A, 2))
+
+
+@dataclass(frozen=True)
+class StateNonlinearity(Effect):
+    """Cubic stiffness ``k3`` and cubic damping ``c3`` at the plant input.
+
+    Parameters
+    ----------
+    k3 : float
+        Cubic stiffness (input units per output cubed).
+    c3 : float
+        Cubic damping (input units per velocity cubed); needs a velocity
+        (first-order plant, or relative degree >= 2).
+    substeps : int
+        Fewest Runge-Kutta sub-steps per interval.
+
+    Examples
+    --------
+    >>> from jitterloop.plant.lti import plant_from_tf
+    >>> p = plant_from_tf([1.0], [1.0, 0.0, 1.0])
+    >>> x, _ = StateNonlinearity(0.0).flow(p, np.array([1.0, 0.0]), 0, 0.0, np.pi)
+    >>> round(float(x[0]), 6)      # the linear oscillator half a period later
+    -1.0
+    """
+
+    k3: float
+    c3: float = 0.0
+    substeps: int = 2
+    name: ClassVar[str] = "state_nonlinearity"
+    stage: ClassVar[str] = "force"
+    main: ClassVar[str] = "k3"
+    param_names: ClassVar[tuple[str, ...]] = ("k3", "c3")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "k3", check_finite(self.name, "k3", self.k3))
+        object.__setattr__(self, "c3", check_finite(self.name, "c3", self.c3))
+        if int(self.substeps) < 1:
+            raise EffectError(f"state_nonlinearity: expected substeps >= 1, got {self.substeps!r}")
+
+    def velocity_row(self, plant: LtiPlant) -> np.ndarray:
+        """``c_v`` with ``v = c_v x`` (``y`` for order 1, ``dy/dt`` for relative degree >= 2)."""
+        C = plant.C[0]
+        if plant.order == 1:
+            return C.copy()
+        if abs(C @ plant.B[:, 0]) > 1e-12:
+            if self.c3 != 0.0:
+                raise EffectError("state_nonlinearity: cubic damping needs dy/dt, i.e. relative degree >= 2 (C B = 0)")
+            return np.zeros_like(C)
+        return C @ plant.A
+
+    def _rhs(self, plant, cv, x, u):
+        y = np.float64(plant.C[0] @ x)
+        v = np.float64(cv @ x)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return plant.A @ x + plant.B[:, 0] * (u - self.k3 * y**3 - self.c3 * v**3)
+
+    def flow(self, plant: LtiPlant, x, mode: int, u: float, dt: float) -> tuple[np.ndarray, int]:
+        """Propagate ``x`` over ``dt`` under the constant input ``u`` (``mode`` is passed through)."""
+        x = np.asarray(x, float).copy()
+        if dt <= 0:
+            return x, mode
+        cv = self.velocity_row(plant)
+        C = plant.C[0]
+        B = plant.B[:, 0]
+        y, v = float(C @ x), float(cv @ x)
+        if not (abs(y) < 1e100 and abs(v) < 1e100):
+            raise EffectError("state_nonlinearity: the state diverged (softening spring past its turning point?)")
+        # a bound on the norm of the local Jacobian A - B (3 k3 y^2 C + 3 c3 v^2 c_v)
+        nb = float(np.linalg.norm(B))
+        jn = _norm(plant) + 3.0 * nb * (abs(self.k3) * y * y + abs(self.c3) * v * v * float(np.linalg.norm(cv)))
+        steps = int(min(max(np.ceil(dt * jn / RK_STEP), int(self.substeps)), 100_000))
+        s = dt / steps
+        for _ in range(steps):
+            k1 = self._rhs(plant, cv, x, u)
+            k2 = self._rhs(plant, cv, x + 0.5 * s * k1, u)
+            k3 = self._rhs(plant, cv, x + 0.5 * s * k2, u)
+            k4 = self._rhs(plant, cv, x + s * k3, u)
+            x = x + (s / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            if not np.all(np.isfinite(x)):
+                raise EffectError("state_nonlinearity: the state diverged (softening spring past its turning point?)")
+        return x, mode
