@@ -3,6 +3,10 @@
 ``diagnose DATA --model MODEL.toml --json OUT.json [--plot OUT.png] [--rrd OUT.rrd]``
 replays the recorded input through the nominal model, locates and names the
 mismatch and writes the ``OUT.json`` contract of :mod:`jitterloop.analysis.diagnose.result`.
+``--export-model OUT.toml`` also writes the augmented model (nominal plus
+the chosen effects and ``x0``) in the format ``--model`` reads; ``--replay``
+prints the fit of a model file on the data without diagnosing (a standalone
+``jitterloop replay`` command needs an entry in ``cli/main.py``'s ``COMMANDS``).
 ``make-cases DIR`` writes the seeded concealed-effect data sets.
 User errors (a missing file, a missing column, a non-uniform time column)
 exit with status 2 and one line naming the file and the field.
@@ -42,8 +46,15 @@ def _cmd_diagnose(args) -> int:
             raise CliError(f"{flag} {p}: folder {p.parent} does not exist")
         if p is not None and p.exists():
             raise CliError(f"{flag} {p}: exists: choose another name (nothing was overwritten)")
+    if args.export_model is not None:
+        if not args.export_model.parent.exists():
+            raise CliError(f"--export-model {args.export_model}: folder {args.export_model.parent} does not exist")
+        if args.export_model.exists():
+            raise CliError(f"--export-model {args.export_model}: exists: choose another name (nothing was overwritten)")
     data = load_data(args.data, time=args.time, input=args.input, output=args.output)
     model = load_model(args.model)
+    if args.replay:
+        return _replay(args, data, model)
     span = float(data.t[-1] - data.t[0])
     if model.input_delay >= span:
         raise CliError(f"{args.model}: plant.input_delay: expected less than the data's length ({span:g} s), "
@@ -65,6 +76,14 @@ def _cmd_diagnose(args) -> int:
         if bar is not None:
             bar.close()
     args.json.write_text(d.to_json() + "\n")
+    if args.export_model is not None:
+        from jitterloop.analysis.diagnose.data import model_toml
+
+        own = len(model.effects) + (model.input_delay > 0)
+        args.export_model.write_text(model_toml(
+            model, d.effects[own:], d.x0,
+            comment=f"exported by jitterloop diagnose from {args.data} and {args.model}: {d.effect}, "
+                    f"held-out fit {d.fit_before:.2f} % -> {d.fit_after:.2f} %"))
     if args.plot is not None:
         from jitterloop.analysis.diagnose.plot import plot_diagnosis
 
@@ -74,8 +93,49 @@ def _cmd_diagnose(args) -> int:
 
         write_rrd(d, args.rrd)
     if not args.quiet:
-        print(f"{d.effect}: fit {d.fit_before:.1f} % -> {d.fit_after:.1f} % (held-out half)")
+        print(f"{d.effect}: fit {d.fit_before:.1f} % -> {d.fit_after:.1f} % (held-out, blocked cross-validation)")
         print(d.explanation)
+    return 0
+
+
+def _replay(args, data, model) -> int:
+    """``--replay``: the fit of the model file (plant + its effects) on the data, no diagnosis."""
+    import json
+
+    import numpy as np
+
+    from jitterloop.analysis.diagnose import fit_percent
+    from jitterloop.analysis.diagnose.simulation import Segment, predict_state
+    from jitterloop.plant.effects import DeadTime, simulate
+
+    seg = Segment(model.plant, data.h, data.u, data.y, model.input_delay, float(data.t[0]), extra=model.effects)
+    y_fit, x0 = predict_state(seg, refine=True)
+    out = {"fit": fit_percent(data.y, y_fit), "x0": [float(v) for v in x0]}
+    if model.x0:
+        eff = ([DeadTime(model.input_delay)] if model.input_delay > 0 else []) + list(model.effects)
+        try:
+            y_file = simulate(model.plant, data.h, data.u, eff, x0=np.asarray(model.x0), u_init=float(data.u[0])).y
+            out["fit_file_x0"] = fit_percent(data.y, y_file)
+        except ValueError as exc:
+            raise CliError(f"{args.model}: initial_state.x0 does not fit the model's state ({exc})") from None
+    args.json.write_text(json.dumps(out, indent=2) + "\n")
+    if args.plot is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(9, 3.5))
+        ax.plot(data.t, data.y, lw=0.8, label="measured")
+        ax.plot(data.t, y_fit, lw=0.8, label=f"model file, x0 fitted ({out['fit']:.1f} %)")
+        ax.set_xlabel("t (s)")
+        ax.legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+        plt.close(fig)
+    if not args.quiet:
+        extra = f"; with the file's x0 {out['fit_file_x0']:.1f} %" if "fit_file_x0" in out else ""
+        print(f"replay {args.model} on {args.data}: fit {out['fit']:.1f} % (x0 fitted on the record){extra}")
     return 0
 
 
@@ -111,7 +171,7 @@ def _cmd_make_cases(args) -> int:
 #: scipy.signal; a test keeps the two equal: add a new effect's name here too).
 EFFECT_NAMES = ("none", "variable_delay", "dead_time", "saturation", "dead_zone", "backlash", "coulomb_friction",
               "quantization", "actuator_lag", "gain_mismatch", "sensor_offset", "packet_loss", "output_saturation",
-              "static_output_nonlinearity")
+              "static_output_nonlinearity", "input_offset", "asymmetric_friction", "state_nonlinearity")
 
 
 def register(subparsers) -> None:
@@ -123,13 +183,15 @@ def register(subparsers) -> None:
             "Replay the recorded input through the nominal model (MODEL.toml), study the residual (where in "
             "time, against u, du, sign(u), |u|, the output level and velocity, the sampling grid; resid-style "
             "whiteness and independence tests), fit every candidate effect by least squares on the simulation "
-            "error, choose on the held-out half with a parameter penalty, and write OUT.json. "
+            "error, choose on held-out blocks (two-fold blocked cross-validation over the whole record) with a parameter penalty, and write OUT.json. "
             f"Effects: {', '.join(EFFECT_NAMES)}."
         ),
         epilog=(
             "DATA: a CSV with a header row and columns t (uniform, seconds), u, y [, r], one row per sample; "
             "or a project .mcap recording (controller channel: t_sample, u, y, r; metadata h). MODEL.toml: [plant] num = [...], den = [...] "
-            "(s-domain, highest power first), input_delay = seconds (optional). Exit status 2 on bad input."
+            "(s-domain, highest power first), input_delay = seconds (optional); optional [[effects]] tables "
+            "(name = ..., parameters) and [initial_state] x0 = [...], as --export-model writes them. "
+            "Exit status 2 on bad input."
         ),
     )
     p.add_argument("data", type=Path, metavar="DATA", help="CSV (t,u,y[,r]) or .mcap recording")
@@ -142,6 +204,10 @@ def register(subparsers) -> None:
     p.add_argument("--output", default="y", metavar="COL", help="name of the output column (default y)")
     p.add_argument("--candidates", default=None, metavar="LIST",
                    help="comma-separated effects to try (default: all)")
+    p.add_argument("--export-model", type=Path, default=None, metavar="OUT.toml",
+                   help="write the augmented model (nominal + chosen effects + x0) in the MODEL.toml format")
+    p.add_argument("--replay", action="store_true",
+                   help="no diagnosis: print (and write to OUT.json) the fit of MODEL.toml, effects included, on DATA")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_cmd_diagnose)
 

@@ -107,3 +107,18 @@ def test_fit_percent_is_matlab_compare():
     yhat = y + 0.1 * rng.normal(size=50)
     ref = 100 * (1 - np.sqrt(np.sum((y - yhat) ** 2)) / np.sqrt(np.sum((y - y.mean()) ** 2)))
     assert abs(fit_percent(y, yhat) - ref) < 1e-12
+
+
+def test_export_model_then_replay(tmp_path, capsys):
+    """``--export-model`` writes a model file ``--model`` reads; ``--replay`` prints its fit on the data."""
+    case = generate_case("dead_zone", "motor", "open", 0)
+    d = write_case(case, tmp_path)
+    out = tmp_path / "aug.toml"
+    assert main(["diagnose", str(d / "data.csv"), "--model", str(d / "model.toml"), "--json", str(tmp_path / "o.json"),
+                 "--export-model", str(out), "--quiet", "--candidates", "dead_zone"]) == 0
+    text = out.read_text()
+    assert 'name = "dead_zone"' in text and "[initial_state]" in text
+    assert main(["diagnose", str(d / "data.csv"), "--model", str(out), "--json", str(tmp_path / "r.json"),
+                 "--replay"]) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert "replay" in capsys.readouterr().out and r["fit"] > case.nominal_fit
