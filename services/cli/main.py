@@ -43,6 +43,7 @@ COMMANDS: dict[str, str] = {
     "bench": "bench",
     "diagnose": "diagnose",
     "make-cases": "diagnose",
+    "replay": "replay",
     "sweep": "sweep",
     "report": "report",
     "view": "record",
@@ -66,6 +67,7 @@ COMMAND_HELP: dict[str, str] = {
     "bench": "benchmarks: medians and ratios against the in-process baseline",
     "diagnose": "locate and name the physics a nominal model leaves out, model it, show the fit improve",
     "make-cases": "write seeded concealed-effect data sets (data.csv, model.toml, truth.json per case)",
+    "replay": "print the fit of a model file on a record (held-out as diagnose computes it, and the whole record)",
     "sweep": "ISE against the delay bound (0-100 %% of h) and the sampling period, both models, both plants; "
              "or a campaign over any scenario field (--vary), locally or on Ray",
     "report": "write RUN_DIR/report.md: Tables 1-5 beside the paper, figures 3-12, ISE box plots",
