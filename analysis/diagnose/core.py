@@ -32,6 +32,7 @@ from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, p
 from jitterloop.analysis.diagnose.effects import EvidenceContext, Ranges, registered
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel
 from jitterloop.analysis.diagnose.explain import explain
+from jitterloop.analysis.diagnose.located import located_for
 from jitterloop.analysis.diagnose.missing import frols, input_side_regressors
 from jitterloop.analysis.diagnose.residual import (
     effective_samples,
@@ -260,6 +261,8 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     unexplained = _unexplained(model, data, full, y_aug, ev.resid_after)
     text = explain(best.effect, params, fit_before, best.fit, ev, located, h, implausible=implausible,
                    unexplained=unexplained)
-    return Diagnosis(True, best.effect, params, text, tuple(located), fit_before, best.fit,
+    # located: where the chosen effect acts when it is intermittent, else the residual's energy windows
+    acts = located_for([registered(best.effect)], f, full, data.t, res)
+    return Diagnosis(True, best.effect, params, text, tuple(located if acts is None else acts), fit_before, best.fit,
                      tuple(cands), ev, tuple(full.base_effects()) + tuple(f.effects), data.t, data.u, data.y,
                      y_nom, y_aug, spans[0][1], x0=tuple(float(v) for v in x0), unexplained=unexplained)

@@ -23,7 +23,8 @@ from jitterloop.analysis.diagnose.effects.base import (
     segment_sse,
     u_scale,
 )
-from jitterloop.analysis.diagnose.simulation import predict
+from jitterloop.analysis.diagnose.located import effects_of, find_effect, stuck_mask
+from jitterloop.analysis.diagnose.simulation import predict, predict_state
 
 __all__ = ["AsymmetricFrictionHooks"]
 
@@ -66,6 +67,19 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
             pass
         fp, fn, b = float(best[0]), float(best[1]), float(best[2] * vscale)
         return Fitted(self.name, {"fc_pos": fp, "fc_neg": fn, "viscous": b}, (AsymmetricFriction(fp, fn, b),), 3)
+
+    def active(self, fitted_or_effects, seg):
+        """Sticking: the chosen model's velocity is zero while the force stays below the break-away.
+
+        From the model's exact hybrid simulation on ``seg`` (every effect of
+        the model, since the others change the force), started from its own
+        fitted initial state (:func:`..located.stuck_mask`).
+        """
+        if find_effect(fitted_or_effects, AsymmetricFriction) is None:
+            return None
+        effects = effects_of(fitted_or_effects)
+        x0 = predict_state(seg, effects)[1]
+        return stuck_mask(seg, effects, x0=x0)
 
     def size(self, p, h):
         return f"fc_pos = {p['fc_pos']:.4g}, fc_neg = {p['fc_neg']:.4g}, extra viscous {p['viscous']:.4g}"

@@ -176,6 +176,17 @@ class DiagnosisEffect:
         """Re-estimate the chosen candidate on all judged data (default: fit again on ``seg``)."""
         return self.fit(seg) or fitted
 
+    # -- where it acts ---------------------------------------------------------------------
+    def active(self, fitted_or_effects, seg: Segment) -> np.ndarray | None:
+        """Per-sample mask of where an intermittent effect acts on the signal (default ``None``).
+
+        ``fitted_or_effects`` is a :class:`Fitted` or the effect objects
+        themselves (:func:`..located.effects_of`); ``seg`` one contiguous
+        segment (the whole record). ``None`` means the effect is not
+        intermittent: ``located`` stays the residual's energy windows.
+        """
+        return None
+
     # -- words -----------------------------------------------------------------------------
     def size(self, params: dict, h: float) -> str:
         """The fitted size in words (default ``name = value`` pairs)."""

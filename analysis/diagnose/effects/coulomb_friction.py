@@ -11,6 +11,8 @@ import numpy as np
 
 from jitterloop.plant.effects import CoulombFriction, EffectError
 
+from jitterloop.analysis.diagnose.located import effects_of, find_effect, stuck_mask
+from jitterloop.analysis.diagnose.simulation import predict_state
 from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, register, scalar_fit, u_scale
 
 __all__ = ["CoulombFrictionHooks"]
@@ -33,6 +35,19 @@ class CoulombFrictionHooks(DiagnosisEffect):
         s = u_scale(seg)
         fc = scalar_fit(seg, lambda v: (CoulombFriction(max(v, 0.0)),), s * np.linspace(0, 0.9, 10))
         return Fitted(self.name, {"fc": fc}, (CoulombFriction(fc),), 1)
+
+    def active(self, fitted_or_effects, seg):
+        """Sticking: the chosen model's velocity is zero while the force stays below the break-away.
+
+        From the model's exact hybrid simulation on ``seg`` (every effect of
+        the model, since the others change the force), started from its own
+        fitted initial state (:func:`..located.stuck_mask`).
+        """
+        if find_effect(fitted_or_effects, CoulombFriction) is None:
+            return None
+        effects = effects_of(fitted_or_effects)
+        x0 = predict_state(seg, effects)[1]
+        return stuck_mask(seg, effects, x0=x0)
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"fc": 0.8 * su * m}

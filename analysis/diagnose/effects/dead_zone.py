@@ -9,6 +9,7 @@ import numpy as np
 
 from jitterloop.plant.effects import DeadZone
 
+from jitterloop.analysis.diagnose.located import find_effect
 from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, register, scalar_fit, u_scale
 
 __all__ = ["DeadZoneHooks"]
@@ -24,6 +25,13 @@ class DeadZoneHooks(DiagnosisEffect):
         s = u_scale(seg)
         w = scalar_fit(seg, lambda v: (DeadZone(max(v, 0.0)),), s * np.linspace(0, 0.9, 19))
         return Fitted(self.name, {"width": w}, (DeadZone(w),), 1)
+
+    def active(self, fitted_or_effects, seg):
+        """Commands inside the dead zone, ``|u| < width`` (the applied input is zero)."""
+        e = find_effect(fitted_or_effects, DeadZone)
+        if e is None:
+            return None
+        return np.abs(np.asarray(seg.u, float)) < e.width
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"width": 0.8 * su * m}

@@ -22,6 +22,7 @@ from scipy.signal import lfilter
 from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
 from jitterloop.plant.effects import PacketLoss
 
+from jitterloop.analysis.diagnose.located import effects_of, find_effect
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
 from jitterloop.analysis.diagnose.simulation import Segment, join, predict
 
@@ -269,6 +270,28 @@ class PacketLossHooks(DiagnosisEffect):
 
     def refit(self, fitted, seg):
         return refit_loss_rate(fitted, seg)
+
+    def active(self, fitted_or_effects, seg):
+        """Lost commands whose loss changed the applied input, decoded on the whole record.
+
+        ``located`` is a report, not a score: once the effect is chosen, the
+        mean-field posterior of every command's loss (:func:`loss_posteriors`)
+        at the fitted rate is taken on all of ``seg``; a command counts as
+        lost when its posterior exceeds one half (a loss inside a hold
+        changes nothing and is not a place where the effect acts). The
+        model's other effects are part of the nominal model of the decoder.
+        """
+        e = find_effect(fitted_or_effects, PacketLoss)
+        if e is None:
+            return None
+        others = tuple(x for x in effects_of(fitted_or_effects) if x is not e)
+        if others:
+            seg = Segment(seg.plant, seg.h, seg.u, seg.y, seg.input_delay, seg.t0, extra=tuple(seg.extra) + others)
+        sigma2 = getattr(fitted_or_effects, "extra", {}).get("sigma2")
+        if sigma2 is None:
+            sigma2 = float(np.var(np.diff(seg.y - predict(seg))) / 2.0) or 1e-12
+        post = loss_posteriors(seg, min(max(e.loss_rate, 1e-4), 0.9), sigma2)
+        return (post.q > 0.5) & post.observable
 
     def size(self, p, h):
         return f"about {100 * p['loss_rate']:.1f} % of commands lost"

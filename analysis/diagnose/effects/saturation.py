@@ -12,6 +12,7 @@ from scipy.optimize import least_squares
 from jitterloop.plant.effects import Saturation
 
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, segment_sse
+from jitterloop.analysis.diagnose.located import find_effect
 from jitterloop.analysis.diagnose.simulation import predict
 
 __all__ = ["SaturationHooks"]
@@ -53,6 +54,14 @@ class SaturationHooks(DiagnosisEffect):
         except ValueError:
             lo, hi = lo0, hi0
         return Fitted(self.name, {"u_min": lo, "u_max": hi}, (Saturation(lo, hi),), 2)
+
+    def active(self, fitted_or_effects, seg):
+        """Commands beyond a limit: ``u < u_min`` or ``u > u_max`` (the applied input is clipped)."""
+        e = find_effect(fitted_or_effects, Saturation)
+        if e is None:
+            return None
+        u = np.asarray(seg.u, float)
+        return (u < e.u_min) | (u > e.u_max)
 
     def size(self, p, h):
         return f"limits [{p['u_min']:.4g}, {p['u_max']:.4g}]"
