@@ -40,13 +40,18 @@ class CoulombFrictionHooks(DiagnosisEffect):
         """Sticking: the chosen model's velocity is zero while the force stays below the break-away.
 
         From the model's exact hybrid simulation on ``seg`` (every effect of
-        the model, since the others change the force), started from its own
-        fitted initial state (:func:`..located.stuck_mask`).
+        the model, since the others change the force; random losses, which a
+        single simulation would draw, are left out), started from its own
+        fitted initial state (:func:`..located.stuck_mask`; from rest when
+        that cannot be fitted).
         """
         if find_effect(fitted_or_effects, CoulombFriction) is None:
             return None
-        effects = effects_of(fitted_or_effects)
-        x0 = predict_state(seg, effects)[1]
+        effects = tuple(e for e in effects_of(fitted_or_effects) if e.name != "packet_loss")
+        try:
+            x0 = predict_state(seg, effects)[1]
+        except (EffectError, np.linalg.LinAlgError, ValueError):
+            x0 = None
         return stuck_mask(seg, effects, x0=x0)
 
     def case_parameters(self, m, h, su, sy, sign):
