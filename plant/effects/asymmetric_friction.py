@@ -105,3 +105,4 @@ class AsymmetricFriction(Effect):
     velocity_of = CoulombFriction.velocity_of
     _decide = CoulombFriction._decide
     flow = CoulombFriction.flow
+    kernel = CoulombFriction.kernel

@@ -35,18 +35,24 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import ClassVar
 
+import cmath
+import math
+
 import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from jitterloop.plant.discretize import zoh_step
+from jitterloop.plant.discretize import _modal, zoh_step
 from jitterloop.plant.lti import LtiPlant
 from jitterloop.plant.effects.base import Effect, EffectError, check_range
 
-__all__ = ["CoulombFriction", "STUCK"]
+__all__ = ["CoulombFriction", "FrictionKernel", "STUCK"]
 
 #: Mode value while the velocity is held at zero.
 STUCK = 0
+
+#: A velocity this small relative to ``|c_v| |x|`` after a sticking interval is rounding: still stuck.
+_STUCK_TOL = 1e-12
 
 
 @lru_cache(maxsize=4096)
@@ -97,11 +103,180 @@ def _stuck_step(plant: LtiPlant, cv_key: tuple, tau: float) -> np.ndarray:
     return M.real if np.iscomplexobj(M) else M
 
 
+def _phi(lam, tt: float):
+    """``(e^{lam tt} - 1) / lam`` (``tt`` at ``lam = 0``), for a real or complex eigenvalue."""
+    z = lam * tt
+    if abs(z) < 1e-5:
+        return tt * (1.0 + z / 2.0 + z * z / 6.0)
+    if isinstance(lam, float):
+        return math.expm1(z) / lam
+    return (cmath.exp(z) - 1.0) / lam
+
+
+def _slip_states(plant: LtiPlant, x: np.ndarray, ue: float, taus) -> np.ndarray:
+    """Rows ``x(tau)`` of the slipping flow ``dx/dt = A x + B ue`` from ``x`` (modal closed form)."""
+    taus = np.atleast_1d(np.asarray(taus, float))
+    m = _modal(plant)
+    if m is None:
+        out = []
+        for tt in taus.tolist():
+            E, G = _slip_step(plant, tt)
+            out.append(E @ x + G[:, 0] * ue)
+        return np.stack(out)
+    lam, V, Vinv, VinvB = m
+    lt = np.multiply.outer(taus, lam)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(lam == 0, taus[:, None], np.expm1(lt) / np.where(lam == 0, 1.0, lam))
+    out = (np.exp(lt) * (Vinv @ x) + g * (VinvB * ue)) @ V.T
+    return out.real if np.iscomplexobj(out) else out
+
+
+def _slip_velocity(plant: LtiPlant, cv: np.ndarray, x: np.ndarray, ue: float):
+    """``tau -> c_v x(tau)`` of the slipping flow, as a closure over the modal coefficients."""
+    m = _modal(plant)
+    if m is None:
+        return lambda tt: float(cv @ _slip_states(plant, x, ue, tt)[0])
+    lam, V, Vinv, VinvB = m
+    cvV = cv @ V
+    terms = list(zip(lam.tolist(), (cvV * (Vinv @ x)).tolist(), (cvV * VinvB * ue).tolist()))
+    if not np.iscomplexobj(lam):
+        return lambda tt: sum(a * math.exp(l * tt) + b * _phi(l, tt) for l, a, b in terms)
+    return lambda tt: sum(a * cmath.exp(l * tt) + b * _phi(l, tt) for l, a, b in terms).real
+
+
+def _stuck_states(plant: LtiPlant, cv_key: tuple, x: np.ndarray, taus) -> np.ndarray:
+    """Rows ``x(tau)`` of the sticking flow from ``x``."""
+    taus = np.atleast_1d(np.asarray(taus, float))
+    modal = _stuck_modal(plant, cv_key)
+    if modal is None:
+        return np.stack([_stuck_step(plant, cv_key, tt) @ x for tt in taus.tolist()])
+    kind, data = modal
+    if kind == "nilpotent":
+        out = np.zeros((taus.size, x.size))
+        fact = 1.0
+        for k, Pk in enumerate(data):
+            fact *= max(k, 1)
+            out += np.multiply.outer(taus**k / fact, Pk @ x)
+        return out
+    lam, V, Vinv = data
+    out = (np.exp(np.multiply.outer(taus, lam)) * (Vinv @ x)) @ V.T
+    return out.real if np.iscomplexobj(out) else out
+
+
 @lru_cache(maxsize=256)
 def _grid(plant: LtiPlant, dt: float, K: int):
     taus = dt * np.arange(1, K + 1) / K
     Es, Gs = zip(*(zoh_step(plant, float(t)) for t in taus))
     return taus, np.stack(Es), np.stack([g[:, 0] for g in Gs])
+
+
+@lru_cache(maxsize=1024)
+def _kernel_matrices(plant: LtiPlant, cv_key: tuple, dt: float, K: int):
+    """Stacked matrices of one interval: rows ``E`` then the velocity at the ``K`` sub-points.
+
+    Slipping: ``[x(dt); v(tau_1..K)] = S x + s_g ue``; sticking: ``[x(dt); f(tau_1..K) - u] = T x``.
+    """
+    cv = np.asarray(cv_key)
+    taus, Es, Gs = _grid(plant, dt, K)
+    S = np.vstack([Es[-1], np.einsum("i,kij->kj", cv, Es)])
+    s_g = np.concatenate([Gs[-1], Gs @ cv])
+    Ms = np.stack([_stuck_step(plant, cv_key, float(t)) for t in taus])
+    cvB = float(cv @ plant.B[:, 0])
+    T = np.vstack([Ms[-1], np.einsum("i,kij->kj", cv @ plant.A, Ms) / cvB])
+    for m in (S, s_g, T):
+        m.setflags(write=False)
+    return S, s_g, T
+
+
+class FrictionKernel:
+    """One interval length ``dt`` of a friction effect's hybrid flow, precomputed.
+
+    :meth:`step` gives what :meth:`CoulombFriction.flow` gives: it checks the
+    same guards at the same ``K`` sub-points with one stacked product, and
+    hands an interval whose guard changes sign (a mode switch) to ``flow``
+    itself. Only the switch-free intervals, nearly all of them, are cheap.
+    """
+
+    __slots__ = ("effect", "plant", "dt", "n", "cv", "acv", "cvB", "cvA", "fp", "fn", "S", "s_g", "T", "first")
+
+    def __init__(self, effect, plant: LtiPlant, dt: float):
+        self.effect, self.plant, self.dt = effect, plant, float(dt)
+        cv = effect.velocity_row(plant)
+        self.n = plant.order
+        self.cv, self.acv = cv, np.abs(cv)
+        self.cvB = float(cv @ plant.B[:, 0])
+        self.cvA = cv @ plant.A
+        self.fp, self.fn = (float(v) for v in effect.levels)
+        self.S, self.s_g, self.T = _kernel_matrices(plant, tuple(cv.tolist()), self.dt, int(effect.substeps))
+        self.first = None
+        if self.n == 1:
+            a, b, c = float(plant.A[0, 0]), float(plant.B[0, 0]), float(cv[0])
+            self.first = (a, b, c, float(self.S[0, 0]), float(self.s_g[0]))
+
+    def _step_first(self, x0: float, u: float) -> tuple[np.ndarray, int]:
+        """First-order plant, in closed form: ``x(tau) = e^{a tau} x + phi(a, tau) b ue`` is monotonic,
+        so the velocity ``c x`` changes sign within the interval iff it has at its end, at
+        ``tau* = -log1p(a x / (b ue)) / a``; at zero velocity the sticking flow is ``dx/dt = 0`` and
+        the rest of the force is ``u`` itself (constant): stuck to the end, or slipping away from rest."""
+        a, b, c, e_dt, g_dt = self.first
+        cb = c * b
+        fp, fn = self.fp, self.fn
+        v = c * x0
+        s = 1 if v > 0 else (-1 if v < 0 else 0)
+        t = 0.0
+        for _ in range(4):
+            if s == 0:
+                drive = c * a * x0 + cb * u
+                s = 1 if drive - cb * fp > 0 else (-1 if drive + cb * fn < 0 else STUCK)
+                if s == STUCK:
+                    return np.array([x0]), STUCK
+            ue = u - fp if s > 0 else u + fn
+            T = self.dt - t
+            if t == 0.0:
+                xT = e_dt * x0 + g_dt * ue
+            else:
+                xT = math.exp(a * T) * x0 + _phi(a, T) * b * ue
+            if s * c * xT > 0 or x0 == 0.0 or b * ue == 0.0:
+                return np.array([xT]), s
+            r = a * x0 / (b * ue)
+            if r <= -1.0:
+                return self.effect.flow(self.plant, np.array([x0]), s, u, T)
+            tau = -math.log1p(r) / a if a != 0.0 else -x0 / (b * ue)
+            t += min(max(tau, 0.0), T)
+            x0, s = 0.0, 0
+        return self.effect.flow(self.plant, np.array([x0]), s, u, self.dt - t)
+
+    def step(self, x: np.ndarray, mode: int, u: float) -> tuple[np.ndarray, int]:
+        """``flow(plant, x, mode, u, dt)``."""
+        if self.first is not None:
+            return self._step_first(float(x[0]), u)
+        cv = self.cv
+        v = float(cv @ x)
+        if mode == STUCK and v != 0.0 and abs(v) <= _STUCK_TOL * float(self.acv @ np.abs(x)):
+            x = x - v * cv / (cv @ cv)
+            v = 0.0
+        if v > 0:
+            s = 1
+        elif v < 0:
+            s = -1
+        else:
+            drive = float(self.cvA @ x) + self.cvB * u
+            s = 1 if drive - self.cvB * self.fp > 0 else (-1 if drive + self.cvB * self.fn < 0 else STUCK)
+        n = self.n
+        if s == 1:
+            z = self.S @ x + self.s_g * (u - self.fp)
+            if z[n:].min() > 0.0:
+                return z[:n], 1
+        elif s == -1:
+            z = self.S @ x + self.s_g * (u + self.fn)
+            if z[n:].max() < 0.0:
+                return z[:n], -1
+        else:
+            z = self.T @ x
+            f = z[n:]
+            if f.max() + u <= self.fp and f.min() + u >= -self.fn:
+                return z[:n], STUCK
+        return self.effect.flow(self.plant, x, s, u, self.dt)
 
 
 @dataclass(frozen=True)
@@ -183,6 +358,10 @@ class CoulombFriction(Effect):
             return -1
         return STUCK
 
+    def kernel(self, plant: LtiPlant, dt: float) -> FrictionKernel:
+        """The flow over intervals of length ``dt``, precomputed (:class:`FrictionKernel`)."""
+        return FrictionKernel(self, plant, dt)
+
     def flow(self, plant: LtiPlant, x, mode: int, u: float, dt: float) -> tuple[np.ndarray, int]:
         """Propagate ``(x, mode)`` over ``dt`` under the constant input ``u``.
 
@@ -198,6 +377,10 @@ class CoulombFriction(Effect):
         K = int(self.substeps)
         t = 0.0
         v = float(cv @ x)
+        if mode == STUCK and v != 0.0 and abs(v) <= _STUCK_TOL * float(np.abs(cv) @ np.abs(x)):
+            # still stuck: a velocity left by rounding in the sticking flow is zero
+            x = x - v * cv / (cv @ cv)
+            v = 0.0
         if v > 0:
             mode = 1
         elif v < 0:
@@ -214,22 +397,20 @@ class CoulombFriction(Effect):
                 ue = u - self.levels[0] if s > 0 else u + self.levels[1]
                 if full:
                     taus, Es, Gs = _grid(plant, float(dt), K)
+                    xs = Es @ x + Gs * ue
                 else:
                     taus = T * np.arange(1, K + 1) / K
-                    EG = [_slip_step(plant, float(tt)) for tt in taus]
-                    Es = np.stack([e for e, _ in EG])
-                    Gs = np.stack([g[:, 0] for _, g in EG])
-                xs = Es @ x + Gs * ue
+                    xs = _slip_states(plant, x, ue, taus)
                 g = s * (xs @ cv)
                 hit = np.flatnonzero(g <= 0.0)
                 if hit.size == 0:
                     x = xs[-1]
                     break
                 j = int(hit[0])
+                vel = _slip_velocity(plant, cv, x, ue)
 
-                def guard(tt, x=x, ue=ue, s=s):
-                    E, G = _slip_step(plant, float(tt))
-                    return s * float(cv @ (E @ x + G[:, 0] * ue))
+                def guard(tt, vel=vel, s=s):
+                    return s * vel(float(tt))
 
                 lo = 0.0 if j == 0 else float(taus[j - 1])
                 if j == 0:
@@ -248,8 +429,7 @@ class CoulombFriction(Effect):
                             continue
                 hi = float(taus[j])
                 tau_star = brentq(guard, lo, hi, xtol=1e-12 * max(dt, 1e-300), rtol=4 * np.finfo(float).eps)
-                E, G = _slip_step(plant, float(tau_star))
-                x = E @ x + G[:, 0] * ue
+                x = _slip_states(plant, x, ue, tau_star)[0]
                 x = x - (cv @ x) * cv / (cv @ cv)  # exactly zero velocity at the switch
                 t += tau_star
                 mode = self._decide(plant, cv, cvB, x, u)
@@ -257,18 +437,15 @@ class CoulombFriction(Effect):
                     pass  # slips on in the other direction
             else:
                 taus = T * np.arange(1, K + 1) / K
-                Ms = np.stack([_stuck_step(plant, cv_key, float(tt)) for tt in taus])
-                xs = Ms @ x
+                xs = _stuck_states(plant, cv_key, x, taus)
+                cvA = cv @ A
 
                 def force(xx):
-                    return u + float(cv @ A @ xx) / cvB
+                    return u + float(cvA @ xx) / cvB
 
                 fp, fn = self.levels
-
-                def margin(f, fp=fp, fn=fn):
-                    return min(fp - f, f + fn)
-
-                g = np.array([margin(force(xx)) for xx in xs])
+                fs = u + (xs @ cvA) / cvB
+                g = np.minimum(fp - fs, fs + fn)
                 hit = np.flatnonzero(g < 0.0)
                 if hit.size == 0:
                     x = xs[-1]
@@ -277,13 +454,14 @@ class CoulombFriction(Effect):
                 lo = 0.0 if j == 0 else float(taus[j - 1])
 
                 def guard_s(tt, x=x):
-                    return margin(force(_stuck_step(plant, cv_key, float(tt)) @ x))
+                    f = force(_stuck_states(plant, cv_key, x, tt)[0])
+                    return min(fp - f, f + fn)
 
                 if guard_s(lo) < 0:
                     mode = int(np.sign(force(x)))
                     continue
                 tau_star = brentq(guard_s, lo, float(taus[j]), xtol=1e-12 * max(dt, 1e-300))
-                x = _stuck_step(plant, cv_key, float(tau_star)) @ x
+                x = _stuck_states(plant, cv_key, x, tau_star)[0]
                 t += tau_star
                 f = force(x)
                 mode = 1 if f > 0.5 * (fp - fn) else -1

@@ -105,6 +105,35 @@ class EffectRun:
     plant: LtiPlant
 
 
+class _Kernels:
+    """A force effect's precomputed flow per interval length (its ``kernel``), else its ``flow``.
+
+    Interval lengths are matched to ``2**-40`` of ``h`` (event times carry
+    rounding of that order anyway); at most :data:`MAX_KERNELS` are kept.
+    """
+
+    MAX_KERNELS = 64
+
+    def __init__(self, force, plant: LtiPlant, h: float):
+        self.force, self.plant = force, plant
+        self.scale = 2.0**40 / h
+        self.cache: dict[int, object] = {}
+        self.make = getattr(force, "kernel", None)
+
+    def get(self, dt: float):
+        key = int(round(dt * self.scale))
+        k = self.cache.get(key)
+        if k is None and self.make is not None and len(self.cache) < self.MAX_KERNELS:
+            k = self.cache[key] = self.make(self.plant, dt)
+        return k
+
+    def step(self, x, mode: int, u: float, dt: float):
+        k = self.get(dt)
+        if k is None:
+            return self.force.flow(self.plant, x, mode, u, dt)
+        return k.step(x, mode, u)
+
+
 class EffectStepper:
     """Sample-by-sample form of :func:`simulate`, for closed loops.
 
@@ -139,12 +168,13 @@ class EffectStepper:
         self.applied: list[tuple[float, float]] = []
         self._play = {id(e): None for e in self.stages["input"] if hasattr(e, "width") and e.name == "backlash"}
         self._C = self.plant.C[0]
+        self._kernels = _Kernels(self.force, self.plant, self.h) if self.force is not None else None
 
     def _advance(self, dt: float) -> None:
         if dt <= 0:
             return
         if self.force is not None:
-            self.x, self.mode = self.force.flow(self.plant, self.x, self.mode, self.held, dt)
+            self.x, self.mode = self._kernels.step(self.x, self.mode, self.held, dt)
         else:
             E, G = zoh_step(self.plant, dt)
             self.x = E @ self.x + G[:, 0] * self.held
@@ -239,6 +269,9 @@ def simulate(
         noise = np.asarray(noise, float).ravel()
         if noise.size != n_s:
             raise EffectError(f"expected one noise value per sample ({n_s}), got {noise.size}")
+    stages = split_stages(effects)
+    if stages["force"] and all(isinstance(e, DeadTime) for e in stages["schedule"]):
+        return _simulate_force(plant, h, u, effects, stages, x0, noise, t0, u_init)
     st = EffectStepper(plant, h, effects, x0=x0, seed=seed, t0=t0, u_init=u_init)
     y_clean = np.empty(n_s)
     for k in range(n_s):
@@ -248,6 +281,48 @@ def simulate(
     y = apply_outputs(effects, y)
     ev = np.array(st.applied, float).reshape(-1, 2)
     return EffectRun(t0 + h * np.arange(n_s), y, y_clean, ev[:, 0], ev[:, 1], st.plant)
+
+
+def _simulate_force(plant, h, u, effects, stages, x0, noise, t0, u_init) -> EffectRun:
+    """:func:`simulate` with a force effect and deterministic schedules (dead times): the same events
+    and the same flow as :class:`EffectStepper`, with the schedule and the input maps applied to the
+    whole command sequence at once and the per-interval flow precomputed (:class:`_Kernels`)."""
+    n_s = u.size
+    p = augmented_plant(plant, effects)
+    n = p.order
+    x = np.zeros(n) if x0 is None else np.asarray(x0, float).reshape(n).copy()
+    te = t0 + np.arange(n_s) * float(h)
+    ue = u.copy()
+    for e in stages["schedule"]:
+        te, ue = e.schedule(te, ue, h, None, 0)
+    for e in stages["input"]:
+        ue = e.map_input(ue)
+    t_next = t0 + np.arange(1, n_s + 1) * float(h)
+    period = np.searchsorted(t_next, te, side="right")  # the sampling period whose end follows the event
+    first = np.searchsorted(period, np.arange(n_s + 1), side="left")
+    kern = _Kernels(stages["force"][0], p, float(h))
+    C = p.C[0]
+    y_clean = np.empty(n_s)
+    mode = STUCK
+    held = float(u_init)
+    now = float(t0)
+    te_l, ue_l, tn_l = te.tolist(), ue.tolist(), t_next.tolist()
+    for k in range(n_s):
+        y_clean[k] = C @ x
+        for i in range(first[k], first[k + 1]):
+            t_e = te_l[i]
+            if t_e - now > 0:
+                x, mode = kern.step(x, mode, held, t_e - now)
+            now = max(now, t_e)
+            held = ue_l[i]
+        dt = tn_l[k] - now
+        if dt > 0:
+            x, mode = kern.step(x, mode, held, dt)
+        now = tn_l[k]
+    done = period < n_s
+    y = y_clean if noise is None else y_clean + noise
+    y = apply_outputs(effects, y)
+    return EffectRun(t0 + h * np.arange(n_s), y, y_clean, te[done], ue[done], p)
 
 
 def free_response(Phi: np.ndarray, C: np.ndarray, n_samples: int) -> np.ndarray:

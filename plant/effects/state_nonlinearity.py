@@ -22,6 +22,7 @@ tolerances) on a fine grid.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from functools import lru_cache
 from typing import ClassVar
 
@@ -30,7 +31,7 @@ import numpy as np
 from jitterloop.plant.lti import LtiPlant
 from jitterloop.plant.effects.base import Effect, EffectError, check_finite
 
-__all__ = ["StateNonlinearity"]
+__all__ = ["StateNonlinearity", "CubicKernel"]
 
 #: Largest step times local-Jacobian norm of the Runge-Kutta sub-steps.
 RK_STEP = 0.1
@@ -39,6 +40,98 @@ RK_STEP = 0.1
 @lru_cache(maxsize=256)
 def _norm(plant: LtiPlant) -> float:
     return float(np.linalg.norm(plant.A, 2))
+
+
+class CubicKernel:
+    """The Runge-Kutta flow of one interval length ``dt``, in plain floats for orders 1 and 2.
+
+    :meth:`step` does what :meth:`StateNonlinearity.flow` does (the same
+    sub-step count, the same stages) without small-array overhead; higher
+    orders call ``flow``.
+    """
+
+    __slots__ = ("effect", "plant", "dt", "n", "coef", "jn0", "jy", "jv")
+
+    def __init__(self, effect, plant: LtiPlant, dt: float):
+        self.effect, self.plant, self.dt = effect, plant, float(dt)
+        self.n = plant.order
+        cv = effect.velocity_row(plant)
+        B = plant.B[:, 0]
+        nb = float(np.linalg.norm(B))
+        self.jn0 = _norm(plant)
+        self.jy = 3.0 * nb * abs(effect.k3)
+        self.jv = 3.0 * nb * abs(effect.c3) * float(np.linalg.norm(cv))
+        self.coef = tuple(float(v) for v in np.concatenate([plant.A.ravel(), B, plant.C[0], cv]))
+
+    def step(self, x: np.ndarray, mode: int, u: float) -> tuple[np.ndarray, int]:
+        """``flow(plant, x, mode, u, dt)``."""
+        if self.n > 2:
+            return self.effect.flow(self.plant, x, mode, u, self.dt)
+        k3, c3 = self.effect.k3, self.effect.c3
+        dt = self.dt
+        if self.n == 1:
+            a, b, c, d = self.coef
+            x0 = float(x[0])
+            y, v = c * x0, d * x0
+            _check(y, v)
+            steps = _steps(dt, self.jn0 + self.jy * y * y + self.jv * v * v, self.effect.substeps)
+            s = dt / steps
+            hs, s6 = 0.5 * s, s / 6.0
+
+            def f(x0):
+                y, v = c * x0, d * x0
+                return a * x0 + b * (u - k3 * y * y * y - c3 * v * v * v)
+
+            for _ in range(steps):
+                k1 = f(x0)
+                k2 = f(x0 + hs * k1)
+                k3_ = f(x0 + hs * k2)
+                k4 = f(x0 + s * k3_)
+                x0 = x0 + s6 * (k1 + 2 * k2 + 2 * k3_ + k4)
+                if not math.isfinite(x0):
+                    raise EffectError(_DIVERGED)
+            return np.array([x0]), mode
+        a00, a01, a10, a11, b0, b1, c0, c1, d0, d1 = self.coef
+        x0, x1 = float(x[0]), float(x[1])
+        y, v = c0 * x0 + c1 * x1, d0 * x0 + d1 * x1
+        _check(y, v)
+        steps = _steps(dt, self.jn0 + self.jy * y * y + self.jv * v * v, self.effect.substeps)
+        s = dt / steps
+        hs, s6 = 0.5 * s, s / 6.0
+        for _ in range(steps):
+            y, v = c0 * x0 + c1 * x1, d0 * x0 + d1 * x1
+            w = u - k3 * y * y * y - c3 * v * v * v
+            p0, p1 = a00 * x0 + a01 * x1 + b0 * w, a10 * x0 + a11 * x1 + b1 * w
+            z0, z1 = x0 + hs * p0, x1 + hs * p1
+            y, v = c0 * z0 + c1 * z1, d0 * z0 + d1 * z1
+            w = u - k3 * y * y * y - c3 * v * v * v
+            q0, q1 = a00 * z0 + a01 * z1 + b0 * w, a10 * z0 + a11 * z1 + b1 * w
+            z0, z1 = x0 + hs * q0, x1 + hs * q1
+            y, v = c0 * z0 + c1 * z1, d0 * z0 + d1 * z1
+            w = u - k3 * y * y * y - c3 * v * v * v
+            r0, r1 = a00 * z0 + a01 * z1 + b0 * w, a10 * z0 + a11 * z1 + b1 * w
+            z0, z1 = x0 + s * r0, x1 + s * r1
+            y, v = c0 * z0 + c1 * z1, d0 * z0 + d1 * z1
+            w = u - k3 * y * y * y - c3 * v * v * v
+            t0, t1 = a00 * z0 + a01 * z1 + b0 * w, a10 * z0 + a11 * z1 + b1 * w
+            x0 = x0 + s6 * (p0 + 2 * q0 + 2 * r0 + t0)
+            x1 = x1 + s6 * (p1 + 2 * q1 + 2 * r1 + t1)
+            if not (math.isfinite(x0) and math.isfinite(x1)):
+                raise EffectError(_DIVERGED)
+        return np.array([x0, x1]), mode
+
+
+_DIVERGED = "state_nonlinearity: the state diverged (softening spring past its turning point?)"
+
+
+def _check(y: float, v: float) -> None:
+    if not (abs(y) < 1e100 and abs(v) < 1e100):
+        raise EffectError(_DIVERGED)
+
+
+def _steps(dt: float, jn: float, substeps: int) -> int:
+    """Runge-Kutta sub-steps keeping ``step * jn <= RK_STEP`` (at least ``substeps``, at most 100 000)."""
+    return int(min(max(math.ceil(dt * jn / RK_STEP), int(substeps)), 100_000))
 
 
 @dataclass(frozen=True)
@@ -94,6 +187,10 @@ class StateNonlinearity(Effect):
         v = np.float64(cv @ x)
         with np.errstate(over="ignore", invalid="ignore"):
             return plant.A @ x + plant.B[:, 0] * (u - self.k3 * y**3 - self.c3 * v**3)
+
+    def kernel(self, plant: LtiPlant, dt: float) -> CubicKernel:
+        """The flow over intervals of length ``dt`` (:class:`CubicKernel`)."""
+        return CubicKernel(self, plant, dt)
 
     def flow(self, plant: LtiPlant, x, mode: int, u: float, dt: float) -> tuple[np.ndarray, int]:
         """Propagate ``x`` over ``dt`` under the constant input ``u`` (``mode`` is passed through)."""
