@@ -34,7 +34,7 @@ from jitterloop.plant.effects.output_saturation import OutputSaturation
 from jitterloop.plant.discretize import discretize
 from jitterloop.plant.lti import LtiPlant
 
-__all__ = ["fit_percent", "Segment", "predict", "predict_state", "join"]
+__all__ = ["fit_percent", "Segment", "predict", "predict_state", "join", "refine_horizon", "REFINE_SPAN"]
 
 
 def fit_percent(y, yhat) -> float:
@@ -82,6 +82,7 @@ class Segment:
     parts: tuple = ()
     extra: tuple = ()
     _O: dict = field(default_factory=dict, repr=False)
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n(self) -> int:
@@ -117,6 +118,33 @@ def join(segments) -> Segment:
     s0 = segments[0]
     return Segment(s0.plant, s0.h, np.concatenate([s.u for s in segments]), np.concatenate([s.y for s in segments]),
                    s0.input_delay, s0.t0, parts=segments, extra=s0.extra)
+
+
+#: Time constants of the slowest pole over which a refined initial state is fitted (its effect has
+#: decayed to ``e^-10`` of what it was by then).
+REFINE_SPAN = 10.0
+#: Fewest samples the refinement of an initial state uses.
+REFINE_MIN = 40
+
+
+def refine_horizon(plant: LtiPlant, h: float, n: int) -> int:
+    """Samples over which the initial state of ``plant`` is refined on the hybrid simulation.
+
+    :data:`REFINE_SPAN` time constants of the slowest pole (at least
+    :data:`REFINE_MIN` samples); the whole block for a plant with a pole on
+    or right of the imaginary axis, whose initial state never fades.
+
+    Examples
+    --------
+    >>> refine_horizon(LtiPlant((2.0,), (0.5, 1.0)), 0.05, 1500)   # tau = 0.5 s: 10 tau = 100 samples
+    100
+    >>> refine_horizon(LtiPlant((1.0,), (1.0, 0.0)), 0.05, 1500)   # an integrator
+    1500
+    """
+    slow = -float(np.max(np.linalg.eigvals(plant.A).real))
+    if not slow > 0:
+        return int(n)
+    return int(min(n, max(REFINE_MIN, np.ceil(REFINE_SPAN / (slow * h)))))
 
 
 def _x0_fit(O: np.ndarray, target: np.ndarray, mask=None) -> np.ndarray:
@@ -184,15 +212,19 @@ def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> 
         x0 = _x0_fit(r.O, seg.y - offset - r.y_forced, mask)
         dyn = [e for e in effects if e.stage != "output"]
 
-        def run(x):
-            return apply_outputs(effects, simulate(seg.plant, seg.h, seg.u, dyn, x0=x, u_init=u_init).y)
+        def run(x, m=seg.n):
+            return apply_outputs(effects, simulate(seg.plant, seg.h, seg.u[:m], dyn, x0=x, u_init=u_init).y)
 
         if refine:
-            keep = np.ones(seg.n, bool) if mask is None else mask
+            # the initial state is refined where it still shows: the first samples of the block (the
+            # simulation is causal, so they are the full run's first samples)
+            m = refine_horizon(p, seg.h, seg.n)
+            keep = (np.ones(seg.n, bool) if mask is None else mask)[:m]
+            y_m = seg.y[:m]
             scale = np.maximum(np.abs(x0), 1e-6 * (np.ptp(seg.y) or 1.0))
             def res(x):
                 try:
-                    r = (seg.y - run(x))[keep]
+                    r = (y_m - run(x, m))[keep]
                 except (EffectError, np.linalg.LinAlgError):
                     return np.full(int(keep.sum()), 1e6 * (np.std(seg.y) + 1.0))
                 return r if np.all(np.isfinite(r)) else np.full(r.size, 1e6 * (np.std(seg.y) + 1.0))

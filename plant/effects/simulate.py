@@ -127,6 +127,13 @@ class _Kernels:
             k = self.cache[key] = self.make(self.plant, dt)
         return k
 
+    def step_of(self, dt: float):
+        """``step(x, mode, u)`` over an interval ``dt``."""
+        k = self.get(dt)
+        if k is None:
+            return lambda x, mode, u: self.force.flow(self.plant, x, mode, u, dt)
+        return k.step
+
     def step(self, x, mode: int, u: float, dt: float):
         k = self.get(dt)
         if k is None:
@@ -300,25 +307,36 @@ def _simulate_force(plant, h, u, effects, stages, x0, noise, t0, u_init) -> Effe
     t_next = t0 + np.arange(1, n_s + 1) * float(h)
     period = np.searchsorted(t_next, te, side="right")  # the sampling period whose end follows the event
     first = np.searchsorted(period, np.arange(n_s + 1), side="left")
-    kern = _Kernels(stages["force"][0], p, float(h))
-    C = p.C[0]
-    y_clean = np.empty(n_s)
-    mode = STUCK
+    # the pieces between events and sampling instants, in the order the stepper runs them
+    dts, helds, ends = [], [], []
     held = float(u_init)
     now = float(t0)
     te_l, ue_l, tn_l = te.tolist(), ue.tolist(), t_next.tolist()
     for k in range(n_s):
-        y_clean[k] = C @ x
         for i in range(first[k], first[k + 1]):
             t_e = te_l[i]
             if t_e - now > 0:
-                x, mode = kern.step(x, mode, held, t_e - now)
+                dts.append(t_e - now)
+                helds.append(held)
             now = max(now, t_e)
             held = ue_l[i]
-        dt = tn_l[k] - now
-        if dt > 0:
-            x, mode = kern.step(x, mode, held, dt)
+        if tn_l[k] - now > 0:
+            dts.append(tn_l[k] - now)
+            helds.append(held)
         now = tn_l[k]
+        ends.append(len(dts))
+    kern = _Kernels(stages["force"][0], p, float(h))
+    steps = [kern.step_of(dt) for dt in dts]
+    xs = [x]
+    mode = STUCK
+    start = 0
+    for k in range(n_s - 1):  # the state after the last sample is not needed
+        stop = ends[k]
+        for j in range(start, stop):
+            x, mode = steps[j](x, mode, helds[j])
+        start = stop
+        xs.append(x)
+    y_clean = (np.array(xs) @ p.C[0])[:n_s]
     done = period < n_s
     y = y_clean if noise is None else y_clean + noise
     y = apply_outputs(effects, y)

@@ -2,8 +2,10 @@
 
 Applies where Coulomb friction does (the input accelerates a velocity).
 Fitted in two steps: the symmetric level by a grid and bounded Brent on the
-exact hybrid simulation, then ``(fc_pos, fc_neg, viscous)`` together by a
-bounded trust-region least squares from ``(fc, fc, 0)``. Three parameters:
+exact hybrid simulation (Coulomb friction's own fit, shared), then
+``(fc_pos, fc_neg, viscous)`` together by a bounded trust-region least
+squares from ``(fc, fc, 0)``, both on at most :data:`.base.FORCE_FIT_SAMPLES`
+of the fitting fold (:func:`.base.fit_view`). Three parameters:
 it must beat symmetric friction by what two more parameters cost.
 """
 
@@ -18,11 +20,12 @@ from jitterloop.analysis.diagnose.effects.base import (
     DiagnosisEffect,
     Ranges,
     Fitted,
+    fit_view,
     register,
-    scalar_fit,
     segment_sse,
     u_scale,
 )
+from jitterloop.analysis.diagnose.effects.coulomb_friction import symmetric_level
 from jitterloop.analysis.diagnose.located import effects_of, find_effect, stuck_mask
 from jitterloop.analysis.diagnose.simulation import predict, predict_state
 
@@ -44,14 +47,15 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
 
     def fit(self, seg):
         s = u_scale(seg)
-        fc = scalar_fit(seg, lambda v: (CoulombFriction(max(v, 0.0)),), s * np.linspace(0, 0.9, 10))
+        fc = symmetric_level(seg)
         dc = abs(float(seg.plant.dc_gain)) if np.isfinite(seg.plant.dc_gain) else 1.0
         vscale = 1.0 / max(dc, 1e-9)
-        y = seg.y
+        view = fit_view(seg)
+        y = view.y
 
         def res(p):
             try:
-                return y - predict(seg, (AsymmetricFriction(p[0], p[1], p[2] * vscale),))
+                return y - predict(view, (AsymmetricFriction(p[0], p[1], p[2] * vscale),))
             except (EffectError, np.linalg.LinAlgError, ValueError):
                 return np.full(y.size, 1e3 * (np.std(y) + 1.0))
 
@@ -60,8 +64,8 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
         try:
             out = least_squares(res, start, bounds=([0.0, 0.0, -0.5], [s, s, 2.0]), x_scale=[s, s, 0.5],
                                 diff_step=1e-3, max_nfev=12)
-            if segment_sse(seg, (AsymmetricFriction(out.x[0], out.x[1], out.x[2] * vscale),)) <= segment_sse(
-                    seg, (AsymmetricFriction(fc, fc, 0.0),)):
+            if segment_sse(view, (AsymmetricFriction(out.x[0], out.x[1], out.x[2] * vscale),)) <= segment_sse(
+                    view, (AsymmetricFriction(fc, fc, 0.0),)):
                 best = out.x
         except ValueError:
             pass

@@ -24,10 +24,10 @@ from scipy.optimize import minimize_scalar
 
 from jitterloop.plant.effects import EffectError, sampled_response
 
-from jitterloop.analysis.diagnose.simulation import Segment, predict, predict_state
+from jitterloop.analysis.diagnose.simulation import Segment, join, predict, predict_state
 
 __all__ = ["Fitted", "DiagnosisEffect", "Ranges", "GAIN_RANGE", "DELAY_SHARE", "REGISTRY", "register", "registered", "EvidenceContext",
-           "segment_sse", "scalar_fit", "u_scale", "forced_and_free"]
+           "segment_sse", "scalar_fit", "u_scale", "forced_and_free", "fit_view", "memo", "FORCE_FIT_SAMPLES"]
 
 
 @dataclass(frozen=True)
@@ -264,6 +264,40 @@ def scalar_fit(seg: Segment, make, grid, xtol: float = 1e-6) -> float:
     res = minimize_scalar(lambda v: segment_sse(seg, make(v)), bounds=(lo, hi), method="bounded",
                           options={"xatol": xtol * max(abs(hi), abs(lo), 1e-12)})
     return float(res.x) if res.fun <= costs[i] else float(grid[i])
+
+
+#: Most samples a force effect (friction, cubic stiffness) is fitted on: its hybrid or nonlinear
+#: simulation is the diagnosis's costliest step. A longer fitting fold is cut by :func:`fit_view`.
+FORCE_FIT_SAMPLES = 2000
+
+
+def fit_view(seg: Segment, max_samples: int = FORCE_FIT_SAMPLES) -> Segment:
+    """``seg`` itself, or at most ``max_samples`` of it: an equal stretch from the start of every block.
+
+    Why: the parameters of a force effect are fitted on the view and the
+    candidate is then judged on the whole of the other fold, so the view
+    only has to show the effect; stretches from every block keep the whole
+    record (its start included) in the fit, each from its own initial state.
+
+    Examples
+    --------
+    >>> from jitterloop.plant.lti import LtiPlant
+    >>> blocks = [Segment(LtiPlant((1.0,), (1.0, 1.0)), 0.1, np.ones(100), np.ones(100)) for _ in range(4)]
+    >>> [p.n for p in fit_view(join(blocks), 200).pieces]
+    [50, 50, 50, 50]
+    """
+    if seg.n <= max_samples:
+        return seg
+    parts = seg.pieces
+    m = max(int(max_samples) // len(parts), 1)
+    return join([Segment(p.plant, p.h, p.u[:m], p.y[:m], p.input_delay, p.t0, extra=p.extra) for p in parts])
+
+
+def memo(seg: Segment, key, compute):
+    """``compute()``, computed once per segment and ``key`` (fits that several candidates share)."""
+    if key not in seg.memo:
+        seg.memo[key] = compute()
+    return seg.memo[key]
 
 
 def forced_and_free(seg: Segment) -> tuple[np.ndarray, np.ndarray]:

@@ -2,7 +2,8 @@
 
 Applies only where the input accelerates a velocity (first-order velocity
 plants, or relative degree two); fitted by a grid of levels
-``0..0.9 max|u|`` and bounded Brent on the exact hybrid simulation.
+``0..0.9 max|u|`` and bounded Brent on the exact hybrid simulation, on at
+most :data:`.base.FORCE_FIT_SAMPLES` of the fitting fold (:func:`.base.fit_view`).
 """
 
 from __future__ import annotations
@@ -13,9 +14,29 @@ from jitterloop.plant.effects import CoulombFriction, EffectError
 
 from jitterloop.analysis.diagnose.located import effects_of, find_effect, stuck_mask
 from jitterloop.analysis.diagnose.simulation import predict_state
-from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, register, scalar_fit, u_scale
+from jitterloop.analysis.diagnose.effects.base import (
+    DiagnosisEffect,
+    Fitted,
+    Ranges,
+    fit_view,
+    memo,
+    register,
+    scalar_fit,
+    u_scale,
+)
 
-__all__ = ["CoulombFrictionHooks"]
+__all__ = ["CoulombFrictionHooks", "symmetric_level"]
+
+
+def symmetric_level(seg) -> float:
+    """The Coulomb level fitted on ``seg`` (on its :func:`.base.fit_view`), computed once per segment:
+    asymmetric friction starts from it."""
+
+    def compute():
+        view = fit_view(seg)
+        return scalar_fit(view, lambda v: (CoulombFriction(max(v, 0.0)),), u_scale(seg) * np.linspace(0, 0.9, 10))
+
+    return memo(seg, "coulomb_friction.fc", compute)
 
 
 class CoulombFrictionHooks(DiagnosisEffect):
@@ -32,8 +53,7 @@ class CoulombFrictionHooks(DiagnosisEffect):
             return False
 
     def fit(self, seg):
-        s = u_scale(seg)
-        fc = scalar_fit(seg, lambda v: (CoulombFriction(max(v, 0.0)),), s * np.linspace(0, 0.9, 10))
+        fc = symmetric_level(seg)
         return Fitted(self.name, {"fc": fc}, (CoulombFriction(fc),), 1)
 
     def active(self, fitted_or_effects, seg):

@@ -13,6 +13,7 @@ judged blocks (:func:`refit_loss_rate`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,7 +105,7 @@ def _loss_sweep(u, g, d, r, m, q, prior_logit, sigma2) -> tuple[np.ndarray, np.n
         if dk != 0.0:
             lam = (2.0 * dk * (rk @ gk) - dk * dk * (gk @ gk)) / (2.0 * sigma2)
             log_lr[k] = lam
-            q[k] = 1.0 / (1.0 + np.exp(-np.clip(prior_logit + lam, -60.0, 60.0)))
+            q[k] = 1.0 / (1.0 + math.exp(-min(max(prior_logit + lam, -60.0), 60.0)))
         else:
             q[k] = prior
         delta[k] = dk

@@ -4,7 +4,8 @@ Cubic stiffness ``k3`` fitted by a grid (the cubic force at the largest
 output from -0.6 to +0.9 of the largest input) and bounded Brent on the
 simulation; where the plant has a velocity distinct from the output
 (relative degree two or more), cubic damping ``c3`` is then fitted at that
-``k3`` the same way, and kept only where it lowers the error.
+``k3`` the same way, and kept only where it lowers the error; all on at
+most :data:`.base.FORCE_FIT_SAMPLES` of the fitting fold (:func:`.base.fit_view`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,15 @@ import numpy as np
 
 from jitterloop.plant.effects import StateNonlinearity
 
-from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register, scalar_fit, segment_sse, u_scale
+from jitterloop.analysis.diagnose.effects.base import (
+    DiagnosisEffect,
+    Fitted,
+    fit_view,
+    register,
+    scalar_fit,
+    segment_sse,
+    u_scale,
+)
 
 __all__ = ["StateNonlinearityHooks"]
 
@@ -26,6 +35,7 @@ class StateNonlinearityHooks(DiagnosisEffect):
 
     def fit(self, seg):
         s = u_scale(seg)
+        seg = fit_view(seg)
         ym = float(np.max(np.abs(seg.y))) or 1.0
         k_unit = s / ym**3
         k3 = scalar_fit(seg, lambda v: (StateNonlinearity(v),), k_unit * np.linspace(-0.6, 0.9, 9), xtol=1e-3)
