@@ -306,27 +306,24 @@ def _simulate_force(plant, h, u, effects, stages, x0, noise, t0, u_init) -> Effe
         ue = e.map_input(ue)
     t_next = t0 + np.arange(1, n_s + 1) * float(h)
     period = np.searchsorted(t_next, te, side="right")  # the sampling period whose end follows the event
-    first = np.searchsorted(period, np.arange(n_s + 1), side="left")
-    # the pieces between events and sampling instants, in the order the stepper runs them
-    dts, helds, ends = [], [], []
-    held = float(u_init)
-    now = float(t0)
-    te_l, ue_l, tn_l = te.tolist(), ue.tolist(), t_next.tolist()
-    for k in range(n_s):
-        for i in range(first[k], first[k + 1]):
-            t_e = te_l[i]
-            if t_e - now > 0:
-                dts.append(t_e - now)
-                helds.append(held)
-            now = max(now, t_e)
-            held = ue_l[i]
-        if tn_l[k] - now > 0:
-            dts.append(tn_l[k] - now)
-            helds.append(held)
-        now = tn_l[k]
-        ends.append(len(dts))
+    # the pieces between events and sampling instants, in the order the stepper runs them: an event of
+    # period k lies in [t_next[k-1], t_next[k]), so sorting by (time, boundary first) interleaves them
+    done = period < n_s
+    times = np.concatenate([t_next, te[done]])
+    is_event = np.concatenate([np.zeros(n_s, bool), np.ones(int(done.sum()), bool)])
+    order = np.lexsort((is_event, times))
+    times, is_event = times[order], is_event[order]
+    dts = np.diff(times, prepend=float(t0))
+    held_all = np.concatenate([[float(u_init)], ue[done]])
+    helds = held_all[np.cumsum(is_event) - is_event]  # the value applied before each piece starts
+    run = dts > 0
+    ends = np.cumsum(run)[~is_event].tolist()  # pieces run by the end of each sampling period
+    dts, helds = dts[run], helds[run].tolist()
     kern = _Kernels(stages["force"][0], p, float(h))
-    steps = [kern.step_of(dt) for dt in dts]
+    _, first_of, inverse = np.unique(np.rint(dts * kern.scale).astype(np.int64), return_index=True,
+                                        return_inverse=True)
+    fns = [kern.step_of(float(dts[i])) for i in first_of.tolist()]
+    steps = [fns[i] for i in inverse.ravel().tolist()]
     xs = [x]
     mode = STUCK
     start = 0
@@ -337,7 +334,6 @@ def _simulate_force(plant, h, u, effects, stages, x0, noise, t0, u_init) -> Effe
         start = stop
         xs.append(x)
     y_clean = (np.array(xs) @ p.C[0])[:n_s]
-    done = period < n_s
     y = y_clean if noise is None else y_clean + noise
     y = apply_outputs(effects, y)
     return EffectRun(t0 + h * np.arange(n_s), y, y_clean, te[done], ue[done], p)
