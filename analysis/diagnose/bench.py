@@ -2,9 +2,14 @@
 
 :func:`bench_diagnose` writes a CSV of ``n`` samples (first-order plant,
 random steps, a concealed dead zone, white noise), then times
-load + diagnose. The fitting uses at most :data:`core.MAX_FIT` samples per
-half, so beyond that length only loading, the nominal free run and the
+load + diagnose. The cross-validation judges at most ``2 core.MAX_FIT``
+samples (whole blocks spread over the record) and the force effects are
+fitted on at most :data:`.effects.base.FORCE_FIT_SAMPLES` of a fold, so
+beyond about 12 000 samples only loading, the nominal free run and the
 residual analysis grow (linearly).
+
+Both the wall-clock time and the process's CPU time are reported: on the
+shared machine the wall clock also measures the other processes' load.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ def bench_diagnose(lengths=(10_000, 30_000, 100_000)) -> list[dict]:
     Returns
     -------
     list of dict
-        ``{"name", "samples", "seconds", "effect", "fit_before", "fit_after"}`` per length.
+        ``{"name", "samples", "seconds", "cpu_seconds", "effect", "fit_before", "fit_after"}`` per length.
     """
     out = []
     model = NominalModel(LtiPlant((2.0,), (0.5, 1.0)))
@@ -49,11 +54,11 @@ def bench_diagnose(lengths=(10_000, 30_000, 100_000)) -> list[dict]:
         for n in lengths:
             path = Path(tmp) / f"bench_{n}.csv"
             _write(path, int(n))
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             d = diagnose(load_csv(path), model)
-            dt = time.perf_counter() - t0
-            out.append({"name": f"diagnose {n} samples", "samples": int(n), "seconds": dt, "effect": d.effect,
-                        "fit_before": d.fit_before, "fit_after": d.fit_after})
+            dt, dc = time.perf_counter() - t0, time.process_time() - c0
+            out.append({"name": f"diagnose {n} samples", "samples": int(n), "seconds": dt, "cpu_seconds": dc,
+                        "effect": d.effect, "fit_before": d.fit_before, "fit_after": d.fit_after})
     return out
 
 

@@ -182,7 +182,9 @@ def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> 
     ``y = y_forced + O x0``. With a force effect (friction), the linear
     estimate is the start and, with ``refine``, ``x0`` is then refined by
     least squares on the hybrid simulation itself (the linear model's
-    ``x0`` is wrong for it when the nominal misfit is large).
+    ``x0`` is wrong for it when the nominal misfit is large), over the
+    block's first :func:`refine_horizon` samples, where the initial state
+    still shows in the output.
 
     Returns
     -------

@@ -10,6 +10,9 @@ Two routes, one result:
     plant-stage effects; between events the state moves by matrix
     exponentials (or by the hybrid flow of a force effect such as Coulomb
     friction); the sampled output gets the noise and then the output effects.
+    With a force effect and deterministic schedules the events of the whole
+    record are laid out at once and each interval length gets the force
+    effect's precomputed ``kernel`` (the same flow, tested against it).
 :func:`sampled_response` / :func:`simulate_sampled`
     The fast route for deterministic effects on a uniform grid (everything
     but random delays, random losses and forces): eq. (8)-(12) turn a
