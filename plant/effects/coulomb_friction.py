@@ -125,8 +125,11 @@ def _slip_states(plant: LtiPlant, x: np.ndarray, ue: float, taus) -> np.ndarray:
         return np.stack(out)
     lam, V, Vinv, VinvB = m
     lt = np.multiply.outer(taus, lam)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        g = np.where(lam == 0, taus[:, None], np.expm1(lt) / np.where(lam == 0, 1.0, lam))
+    zero = lam == 0
+    if zero.any():
+        g = np.where(zero, taus[:, None], np.expm1(lt) / np.where(zero, 1.0, lam))
+    else:
+        g = np.expm1(lt) / lam
     out = (np.exp(lt) * (Vinv @ x) + g * (VinvB * ue)) @ V.T
     return out.real if np.iscomplexobj(out) else out
 
@@ -142,6 +145,26 @@ def _slip_velocity(plant: LtiPlant, cv: np.ndarray, x: np.ndarray, ue: float):
     if not np.iscomplexobj(lam):
         return lambda tt: sum(a * math.exp(l * tt) + b * _phi(l, tt) for l, a, b in terms)
     return lambda tt: sum(a * cmath.exp(l * tt) + b * _phi(l, tt) for l, a, b in terms).real
+
+
+def _stuck_force(plant: LtiPlant, cv_key: tuple, x: np.ndarray, u: float, cvB: float):
+    """``tau -> u + c_v A x(tau) / c_v B`` along the sticking flow from ``x`` (the force friction must hold)."""
+    cvA = np.asarray(cv_key) @ plant.A
+    modal = _stuck_modal(plant, cv_key)
+    if modal is None:
+        return lambda tt: u + float(cvA @ _stuck_states(plant, cv_key, x, tt)[0]) / cvB
+    kind, data = modal
+    if kind == "nilpotent":
+        coef, fact = [], 1.0
+        for k, Pk in enumerate(data):
+            fact *= max(k, 1)
+            coef.append(float(cvA @ Pk @ x) / (cvB * fact))
+        return lambda tt: u + sum(c * tt**k for k, c in enumerate(coef))
+    lam, V, Vinv = data
+    terms = list(zip(lam.tolist(), ((cvA @ V) * (Vinv @ x) / cvB).tolist()))
+    if not np.iscomplexobj(lam) and not np.iscomplexobj(V):
+        return lambda tt: u + sum(c * math.exp(l * tt) for l, c in terms)
+    return lambda tt: u + sum(c * cmath.exp(l * tt) for l, c in terms).real
 
 
 def _stuck_states(plant: LtiPlant, cv_key: tuple, x: np.ndarray, taus) -> np.ndarray:
@@ -453,8 +476,10 @@ class CoulombFriction(Effect):
                 j = int(hit[0])
                 lo = 0.0 if j == 0 else float(taus[j - 1])
 
-                def guard_s(tt, x=x):
-                    f = force(_stuck_states(plant, cv_key, x, tt)[0])
+                f_of = _stuck_force(plant, cv_key, x, u, cvB)
+
+                def guard_s(tt, f_of=f_of):
+                    f = f_of(float(tt))
                     return min(fp - f, f + fn)
 
                 if guard_s(lo) < 0:
