@@ -10,6 +10,20 @@ times that contribution. The nominal model then fits about 80-98 %: the
 effect is there but not visible by eye. ``none`` cases carry white or
 coloured (AR(1), pole 0.9) noise only.
 
+Compositions. An ``effect`` written ``"a+b"`` conceals two effects at once
+(issue 11 item 9): each member is sized exactly as its own single case
+would be (its own drawn 3-10 % contribution, found by the same bisection on
+the same input and reference), both are then simulated together, in stage
+order (schedule, input, plant, force, output; members of one stage in the
+order written), and the noise is drawn at 0.7-1.3 times the contribution of
+the pair together. The truth holds each member's parameters
+(:attr:`Case.members`). A pair is possible when both members are distinct
+generated effects and at most one is a force effect (one hybrid flow per
+simulation, :func:`jitterloop.plant.effects.split_stages`); :data:`PAIRS` is the
+documented set of plausible pairs the compositions table runs: every
+plant-side (force) effect with every input-side effect and with the sensor
+offset (docs/diagnosis.md, "Generated compositions").
+
 Everything is a function of ``(effect, plant, loop, seed)``.
 """
 
@@ -21,14 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from jitterloop.plant.effects import EffectStepper, make_effect, simulate_sampled
+from jitterloop.plant.effects import EffectError, EffectStepper, effect_class, make_effect, simulate_sampled
 from jitterloop.plant.lti import LtiPlant
 
-from jitterloop.analysis.diagnose.effects import registered
+from jitterloop.analysis.diagnose.effects import DiagnosisEffect, registered
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel, dataset_from_arrays
 from jitterloop.analysis.diagnose.simulation import fit_percent
 
-__all__ = ["PLANTS", "CASE_EFFECTS", "Case", "generate_case", "make_cases", "write_case"]
+__all__ = ["PLANTS", "CASE_EFFECTS", "GENERATED_EFFECTS", "INPUT_SIDE", "PLANT_SIDE", "OUTPUT_SIDE", "PAIRS",
+           "Case", "side", "members_of", "check_case_effect", "generate_case", "make_cases", "write_case"]
 
 #: name -> (num, den, h, PI gains (kp, ki))
 PLANTS: dict[str, tuple[tuple, tuple, float, tuple[float, float]]] = {
@@ -43,7 +58,58 @@ CASE_EFFECTS: tuple[str, ...] = (
     "quantization", "actuator_lag", "gain_mismatch", "sensor_offset", "packet_loss",
 )
 
+#: Every effect the generator can conceal alone: :data:`CASE_EFFECTS`, then the output-side additions for
+#: real data and the physics of real rigs (issue 11), i.e. every effect of the diagnosis's registry.
+GENERATED_EFFECTS: tuple[str, ...] = CASE_EFFECTS + (
+    "output_saturation", "static_output_nonlinearity", "input_offset", "asymmetric_friction", "state_nonlinearity",
+)
+
+#: Sides of the loop by stage (:data:`jitterloop.plant.effects.base.STAGES`): what happens to the command
+#: before it reaches the plant (schedule, input and actuator stages), a force inside the plant, the sensor.
+_SIDES = {"schedule": "input", "input": "input", "plant": "input", "force": "plant", "output": "output"}
+INPUT_SIDE: tuple[str, ...] = tuple(e for e in GENERATED_EFFECTS[1:] if _SIDES[effect_class(e).stage] == "input")
+PLANT_SIDE: tuple[str, ...] = tuple(e for e in GENERATED_EFFECTS[1:] if _SIDES[effect_class(e).stage] == "plant")
+OUTPUT_SIDE: tuple[str, ...] = tuple(e for e in GENERATED_EFFECTS[1:] if _SIDES[effect_class(e).stage] == "output")
+
+#: The plausible pairs (docs/diagnosis.md, "Generated compositions"): each plant-side effect with each
+#: input-side effect and with a sensor offset; the plant-side member first.
+PAIRS: tuple[str, ...] = tuple(f"{p}+{i}" for p in PLANT_SIDE for i in INPUT_SIDE + ("sensor_offset",))
+
 N_SAMPLES = 1200
+
+
+def side(effect: str) -> str:
+    """``"input"``, ``"plant"`` or ``"output"``: where in the loop ``effect`` acts."""
+    return _SIDES[effect_class(effect).stage]
+
+
+def members_of(effect: str) -> tuple[str, ...]:
+    """The concealed effects of a case name: ``()`` for ``none``, one name, or the two of ``"a+b"``."""
+    return () if effect == "none" else tuple(effect.split("+"))
+
+
+def check_case_effect(effect: str) -> None:
+    """Raise ``ValueError`` (one line) unless the generator can conceal ``effect`` (a name or ``"a+b"``)."""
+    if not isinstance(effect, str):
+        raise ValueError(f"expected an effect name, got {effect!r}")
+    if "+" not in effect:
+        if effect not in GENERATED_EFFECTS:
+            raise ValueError(f"unknown effect {effect!r}; valid effects: {', '.join(GENERATED_EFFECTS)}, "
+                             "or a pair a+b of two of them")
+        return
+    parts = effect.split("+")
+    if len(parts) != 2:
+        raise ValueError(f"composition {effect!r}: expected two effects a+b, got {len(parts)}")
+    bad = [p for p in parts if p not in GENERATED_EFFECTS or p == "none"]
+    if bad:
+        raise ValueError(f"composition {effect!r}: unknown effect(s) {', '.join(repr(b) for b in bad)}; valid: "
+                         f"{', '.join(GENERATED_EFFECTS[1:])}")
+    a, b = parts
+    if a == b:
+        raise ValueError(f"composition {effect!r}: the same effect twice")
+    if side(a) == side(b) == "plant":
+        raise ValueError(f"composition {effect!r}: two force effects cannot act together (one hybrid flow per "
+                         f"simulation); pair a force effect ({', '.join(PLANT_SIDE)}) with a non-force one")
 
 
 @dataclass(frozen=True)
@@ -54,8 +120,9 @@ class Case:
     ----------
     name : str
     effect : str
+        ``none``, an effect name or a composition ``"a+b"``.
     parameters : dict
-        True parameters of the concealed effect.
+        True parameters of the concealed effect; of a composition, ``{member: parameters}``.
     plant, loop : str
     seed : int
     data : Dataset
@@ -65,6 +132,10 @@ class Case:
         ``"white"`` or ``"coloured"``.
     nominal_fit : float
         Fit % of the noise-free nominal simulation to the measured output.
+    members : tuple of (str, dict)
+        Each concealed effect with its true parameters (empty for ``none``).
+    contributions : tuple of float
+        RMS contribution to the output of each member alone (the quantity its size was set by).
     """
 
     name: str
@@ -78,10 +149,31 @@ class Case:
     noise_std: float
     noise: str
     nominal_fit: float
+    members: tuple = ()
+    contributions: tuple = ()
+
+
+def _output_saturation_params(m, h, su, sy, sign):
+    # a limit at 3 sy for m = 0, down to 0.6 sy; the other side 10 % further out, which side drawn
+    top = 3.0 * sy * (1.0 - 0.8 * m)
+    return {"y_min": -1.1 * top, "y_max": top} if sign > 0 else {"y_min": -top, "y_max": 1.1 * top}
+
+
+def _output_nonlinearity_params(m, h, su, sy, sign):
+    # a bend about the output's origin whose term at one spread sy is up to 0.6 sy
+    return {"c2": sign * 0.6 * m / max(sy, 1e-12), "y_ref": 0.0}
+
+
+#: Generator sizes of the effects whose diagnosis module has none (the output-side additions for real data).
+_LOCAL_PARAMS = {"output_saturation": _output_saturation_params,
+                 "static_output_nonlinearity": _output_nonlinearity_params}
 
 
 def _params(effect: str, m: float, h: float, su: float, sy: float, sign: float) -> dict:
-    return registered(effect).case_parameters(m, h, su, sy, sign)
+    hooks = registered(effect)
+    if type(hooks).case_parameters is DiagnosisEffect.case_parameters and effect in _LOCAL_PARAMS:
+        return _LOCAL_PARAMS[effect](m, h, su, sy, sign)
+    return hooks.case_parameters(m, h, su, sy, sign)
 
 
 def _reference(n: int, h: float, tau_p: float, rng) -> np.ndarray:
@@ -127,19 +219,39 @@ def _noise(n: int, std: float, coloured: bool, rng) -> np.ndarray:
     return std * w
 
 
+def _case_key(effect: str, plant: str, loop: str) -> int:
+    """The stream key of a case's random draws (single effects keep the key of their first version)."""
+    base = list(PLANTS).index(plant) * 100 + (loop == "closed") * 10
+    m = members_of(effect)
+    if len(m) < 2:
+        return GENERATED_EFFECTS.index(effect) * 1000 + base
+    i, j = (GENERATED_EFFECTS.index(e) for e in m)
+    return 1_000_000 + (i * len(GENERATED_EFFECTS) + j) * 1000 + base
+
+
 def generate_case(effect: str, plant: str = "first", loop: str = "open", seed: int = 0,
                   n_samples: int = N_SAMPLES, coloured: bool | None = None) -> Case:
-    """Build one concealed-effect case (deterministic in its arguments)."""
+    """Build one concealed-effect case (deterministic in its arguments).
+
+    Parameters
+    ----------
+    effect : str
+        ``none``, a name of :data:`GENERATED_EFFECTS`, or a composition ``"a+b"`` of two of them
+        (:func:`check_case_effect`).
+    plant, loop, seed, n_samples
+        The plant of :data:`PLANTS`, ``"open"`` or ``"closed"``, the seed, the record's length.
+    coloured : bool, optional
+        AR(1) instead of white noise (default: drawn for ``none``, white otherwise).
+    """
     if plant not in PLANTS:
         raise ValueError(f"unknown plant {plant!r}; valid plants: {', '.join(PLANTS)}")
     if loop not in ("open", "closed"):
         raise ValueError(f"unknown loop {loop!r}; valid: open, closed")
-    if effect not in CASE_EFFECTS:
-        raise ValueError(f"unknown effect {effect!r}; valid effects: {', '.join(CASE_EFFECTS)}")
+    check_case_effect(effect)
+    members = members_of(effect)
     num, den, h, gains = PLANTS[plant]
     p = LtiPlant(num, den)
-    key = CASE_EFFECTS.index(effect) * 1000 + list(PLANTS).index(plant) * 100 + (loop == "closed") * 10
-    rng = np.random.default_rng([seed, key])
+    rng = np.random.default_rng([seed, _case_key(effect, plant, loop)])
     tau_p = float(np.max(1.0 / np.abs(np.real(np.roots(den)))))
     u_open = _open_input(n_samples, h, tau_p, rng)
     ref = _reference(n_samples, h, tau_p, rng)
@@ -151,32 +263,49 @@ def generate_case(effect: str, plant: str = "first", loop: str = "open", seed: i
     su, sy = float(np.std(u0)), float(np.std(y0))
     if coloured is None:
         coloured = bool(rng.random() < 0.5) if effect == "none" else False
-    if effect == "none":
-        params: dict = {}
-        contrib = target * sy
-        effects: list = []
-    else:
-        def contribution(m):
-            # what the nominal free run from the recorded input misses: the concealed quantity
-            prm = _params(effect, m, h, su, sy, sign)
-            u1, y1 = _run(p, h, [make_effect(effect, **prm)], loop, u_open, ref, gains, zeros, sim_seed)
-            y_nom = simulate_sampled(p, h, u1)
-            if not np.all(np.isfinite(y1)) or np.max(np.abs(y1)) > 20 * (np.max(np.abs(y0)) + 1e-12):
-                return float("inf"), prm  # the loop went unstable: too big
-            return float(np.sqrt(np.mean((y1 - y_nom) ** 2))), prm
+    # the second member of a pair draws its own sign and size after the first member's draws
+    draws = [(sign, target)] + [(float(rng.choice([-1.0, 1.0])), rng.uniform(0.03, 0.10)) for _ in members[1:]]
+
+    def contribution(effects):
+        # what the nominal free run from the recorded input misses: the concealed quantity
+        u1, y1 = _run(p, h, effects, loop, u_open, ref, gains, zeros, sim_seed)
+        y_nom = simulate_sampled(p, h, u1)
+        if not np.all(np.isfinite(y1)) or np.max(np.abs(y1)) > 20 * (np.max(np.abs(y0)) + 1e-12):
+            return float("inf")  # the loop went unstable: too big
+        return float(np.sqrt(np.mean((y1 - y_nom) ** 2)))
+
+    def sized(name, sgn, tgt):
+        # the size m in [0, 1] whose contribution alone is the drawn share of the output's spread
+        def at(m):
+            prm = _params(name, m, h, su, sy, sgn)
+            try:
+                return contribution([make_effect(name, **prm)]), prm
+            except EffectError as exc:
+                raise ValueError(f"effect {name!r} cannot act on plant {plant!r}: {exc}") from None
 
         lo, hi = 0.0, 1.0
-        c_hi, prm = contribution(hi)
-        if c_hi > target * sy:
+        c_hi, prm = at(hi)
+        if c_hi > tgt * sy:
             for _ in range(8):
                 mid = 0.5 * (lo + hi)
-                c, _ = contribution(mid)
-                lo, hi = (mid, hi) if c < target * sy else (lo, mid)
-            contrib, prm = contribution(hi)
-        else:
-            contrib = c_hi
-        params = prm
-        effects = [make_effect(effect, **params)]
+                c, _ = at(mid)
+                lo, hi = (mid, hi) if c < tgt * sy else (lo, mid)
+            c_hi, prm = at(hi)
+        return prm, c_hi
+
+    if not members:
+        contrib = target * sy
+        sizes: list = []
+    else:
+        sizes = [sized(name, sgn, tgt) for name, (sgn, tgt) in zip(members, draws)]
+        contrib = sizes[0][1] if len(members) == 1 else contribution(
+            [make_effect(name, **prm) for name, (prm, _) in zip(members, sizes)])
+        if not np.isfinite(contrib):
+            raise ValueError(f"composition {effect!r} on plant {plant!r} ({loop} loop, seed {seed}): the two "
+                             "effects together drive the loop unstable")
+    member_params = tuple((name, dict(prm)) for name, (prm, _) in zip(members, sizes))
+    params: dict = dict(member_params[0][1]) if len(members) == 1 else {n: dict(q) for n, q in member_params}
+    effects = [make_effect(name, **prm) for name, prm in member_params]
     noise_std = float(contrib * rng.uniform(0.7, 1.3))
     noise = _noise(n_samples, noise_std, coloured, rng)
     u, y = _run(p, h, effects, loop, u_open, ref, gains, noise, sim_seed)
@@ -187,7 +316,8 @@ def generate_case(effect: str, plant: str = "first", loop: str = "open", seed: i
     nominal_fit = fit_percent(y, predict(Segment(p, h, u, y)))
     name = f"{effect}-{plant}-{loop}-s{seed}"
     return Case(name, effect, params, plant, loop, seed, data, NominalModel(p, 0.0, "generator"), noise_std,
-                "coloured" if coloured else "white", nominal_fit)
+                "coloured" if coloured else "white", nominal_fit, member_params,
+                tuple(float(c) for _, c in sizes))
 
 
 def write_case(case: Case, folder) -> Path:
@@ -203,7 +333,9 @@ def write_case(case: Case, folder) -> Path:
         f"num = {list(p.num)}\nden = {list(p.den)}\ninput_delay = 0.0\n"
     )
     truth = {"effect": case.effect, "parameters": case.parameters, "plant": case.plant, "loop": case.loop,
-             "seed": case.seed, "noise_std": case.noise_std, "noise": case.noise, "nominal_fit": case.nominal_fit}
+             "seed": case.seed, "noise_std": case.noise_std, "noise": case.noise, "nominal_fit": case.nominal_fit,
+             "effects": [{"effect": n, "parameters": q, "contribution": c}
+                         for (n, q), c in zip(case.members, case.contributions)]}
     (d / "truth.json").write_text(json.dumps(truth, indent=2))
     return d
 

@@ -140,14 +140,16 @@ def _replay(args, data, model) -> int:
 
 
 def _cmd_make_cases(args) -> int:
-    from jitterloop.analysis.diagnose.cases import CASE_EFFECTS, PLANTS, make_cases
+    from jitterloop.analysis.diagnose.cases import CASE_EFFECTS, PLANTS, check_case_effect, make_cases
 
     if args.seeds < 1:
         raise CliError(f"--seeds: expected a positive number of seeds, got {args.seeds}")
     effects = CASE_EFFECTS if not args.effects else tuple(e.strip() for e in args.effects.split(","))
-    bad = [e for e in effects if e not in CASE_EFFECTS]
-    if bad:
-        raise CliError(f"--effects: unknown effect(s) {', '.join(bad)}; valid: {', '.join(CASE_EFFECTS)}")
+    for e in effects:
+        try:
+            check_case_effect(e)
+        except ValueError as exc:
+            raise CliError(f"--effects: {exc}") from None
     plants = tuple(PLANTS) if not args.plants else tuple(p.strip() for p in args.plants.split(","))
     bad = [p for p in plants if p not in PLANTS]
     if bad:
@@ -221,7 +223,8 @@ def register(subparsers) -> None:
     )
     p.add_argument("dir", type=Path, metavar="DIR", help="output folder (must be new or empty)")
     p.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 (default 1)")
-    p.add_argument("--effects", default=None, metavar="LIST", help="comma-separated effects (default: all)")
+    p.add_argument("--effects", default=None, metavar="LIST",
+                   help="comma-separated effects, or pairs a+b concealed together (default: the single-effect set)")
     p.add_argument("--plants", default=None, metavar="LIST", help="comma-separated plants (default: all)")
     p.add_argument("--loop", choices=("open", "closed", "both"), default="both", help="loop mode (default both)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
