@@ -54,12 +54,6 @@ KNOWN_FAILURES = {
                    "chosen packet_loss also stops diagnose at x0 (the sampled route needs the lost mask)",
 }
 
-#: Effects not run, with the reason.
-NOT_RUN = {
-    "state_nonlinearity": "diagnosing against a model that holds the cubic force runs every candidate through its "
-                          "Runge-Kutta flow: the run did not end within 10 minutes on this machine",
-}
-
 #: Effects that the data cannot tell from another, exactly: with every block's initial state fitted, a constant
 #: input offset of a stable plant is its static gain times the offset plus a free response, i.e. a sensor offset
 #: (the two scores are equal to the last digits; which is first is rounding).
@@ -74,8 +68,7 @@ def test_every_registered_effect_is_covered():
 
 
 @pytest.mark.parametrize("effect", [
-    pytest.param(e, marks=pytest.mark.xfail(reason=KNOWN_FAILURES[e], strict=True)) if e in KNOWN_FAILURES else
-    pytest.param(e, marks=pytest.mark.skip(reason=NOT_RUN[e])) if e in NOT_RUN else e
+    pytest.param(e, marks=pytest.mark.xfail(reason=KNOWN_FAILURES[e], strict=True)) if e in KNOWN_FAILURES else e
     for e in CONFIGS])
 def test_diagnosing_against_the_exported_model_says_none(effect, tmp_path):
     plant, loop, seed = CONFIGS[effect]
