@@ -23,6 +23,7 @@ the field.
 from __future__ import annotations
 
 import csv
+import gzip
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,17 +114,27 @@ def dataset_from_arrays(t, u, y, r=None, source: str = "arrays") -> Dataset:
     return Dataset(arrs["t"], arrs["u"], arrs["y"], arrs.get("r"), h, source)
 
 
+def _open_text(path: Path):
+    """The CSV as text; a name ending in ``.gz`` is read through gzip (the large real records ship so)."""
+    if path.suffix.lower() == ".gz":
+        return gzip.open(path, "rt", newline="")
+    return path.open(newline="")
+
+
 def load_csv(path, time: str = "t", input: str = "u", output: str = "y", reference: str | None = "r") -> Dataset:
     """Read a CSV with a header row; ``time``/``input``/``output`` name the columns.
 
-    ``reference`` is optional: used when present.
+    ``reference`` is optional: used when present. A gzip-compressed CSV
+    (name ending in ``.gz``, e.g. ``rec.csv.gz``) is read the same way.
     """
     path = Path(path)
     if path.exists() and not path.is_file():  # a device (/dev/zero), a pipe or a folder: never read forever
         raise DataError(f"{path}: expected a regular file")
     try:
-        with path.open(newline="") as fh:
+        with _open_text(path) as fh:
             header = next(csv.reader(fh), None)
+    except (gzip.BadGzipFile, EOFError) as exc:
+        raise DataError(f"{path}: expected a gzip-compressed CSV ({exc})") from None
     except FileNotFoundError:
         raise DataError(f"{path}: no such file") from None
     except OSError as exc:
@@ -147,12 +158,15 @@ def load_csv(path, time: str = "t", input: str = "u", output: str = "y", referen
         use["r"] = reference
     idx = [header.index(use[k]) for k in use]
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
+        with _open_text(path) as fh:
+            data = np.loadtxt(fh, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
+    except (gzip.BadGzipFile, EOFError) as exc:  # a gzip stream cut short after its header
+        raise DataError(f"{path}: expected a complete gzip-compressed CSV ({exc})") from None
     except UnicodeDecodeError as exc:
         raise DataError(f"{path}: expected a text CSV, got bytes that are not text (at byte {exc.start})") from None
     except ValueError as exc:
         # find the offending row and column for a one-line message
-        with path.open(newline="") as fh:
+        with _open_text(path) as fh:
             rows = csv.reader(fh)
             next(rows)
             try:

@@ -5,6 +5,7 @@ diagnosis (:mod:`jitterloop.analysis.diagnose`). See :mod:`jitterloop.plant.effe
 interface (stages ``schedule``, ``input``, ``plant``, ``force``, ``output``).
 """
 
+from jitterloop.plant.effects.absolute_output import AbsoluteOutput
 from jitterloop.plant.effects.actuator_lag import ActuatorLag
 from jitterloop.plant.effects.asymmetric_friction import AsymmetricFriction
 from jitterloop.plant.effects.input_offset import InputOffset
@@ -41,6 +42,7 @@ __all__ = [
     "VariableDelay", "DeadTime", "Saturation", "DeadZone", "Backlash", "CoulombFriction", "STUCK",
     "Quantization", "ActuatorLag", "GainMismatch", "SensorOffset", "PacketLoss", "hold_lost",
     "OutputSaturation", "StaticOutputNonlinearity", "InputOffset", "AsymmetricFriction", "StateNonlinearity",
+    "AbsoluteOutput",
     "EFFECTS", "VOCABULARY", "effect_class", "make_effect",
     "EffectRun", "EffectStepper", "SampledResponse", "simulate", "sampled_response", "simulate_sampled",
     "augmented_plant", "apply_outputs", "free_response", "split_stages",

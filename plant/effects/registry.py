@@ -6,6 +6,7 @@ An unknown name, or a parameter an effect does not have, raises
 
 from __future__ import annotations
 
+from jitterloop.plant.effects.absolute_output import AbsoluteOutput
 from jitterloop.plant.effects.actuator_lag import ActuatorLag
 from jitterloop.plant.effects.backlash import Backlash
 from jitterloop.plant.effects.base import Effect, EffectError
@@ -47,6 +48,7 @@ EFFECTS: dict[str, type[Effect]] = {
         InputOffset,
         AsymmetricFriction,
         StateNonlinearity,
+        AbsoluteOutput,
     )
 }
 

@@ -173,7 +173,8 @@ def _cmd_make_cases(args) -> int:
 #: scipy.signal; a test keeps the two equal: add a new effect's name here too).
 EFFECT_NAMES = ("none", "variable_delay", "dead_time", "saturation", "dead_zone", "backlash", "coulomb_friction",
               "quantization", "actuator_lag", "gain_mismatch", "sensor_offset", "packet_loss", "output_saturation",
-              "static_output_nonlinearity", "input_offset", "asymmetric_friction", "state_nonlinearity")
+              "static_output_nonlinearity", "input_offset", "asymmetric_friction", "state_nonlinearity",
+              "absolute_output")
 
 
 def register(subparsers) -> None:

@@ -31,5 +31,6 @@ from jitterloop.analysis.diagnose.effects import output_nonlinearity as _output_
 from jitterloop.analysis.diagnose.effects import input_offset as _input_offset  # noqa: F401
 from jitterloop.analysis.diagnose.effects import asymmetric_friction as _asymmetric_friction  # noqa: F401
 from jitterloop.analysis.diagnose.effects import state_nonlinearity as _state_nonlinearity  # noqa: F401
+from jitterloop.analysis.diagnose.effects import absolute_output as _absolute_output  # noqa: F401
 
 __all__ = ["REGISTRY", "DiagnosisEffect", "EvidenceContext", "Fitted", "Ranges", "register", "registered"]

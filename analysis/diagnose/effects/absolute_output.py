@@ -1,0 +1,99 @@
+"""Diagnosis hooks of ``absolute_output`` (:class:`jitterloop.plant.effects.AbsoluteOutput`).
+
+The measured output is ``level + |y_lin - level|`` with ``y_lin = y_forced +
+O x0`` linear in the initial state: the fold makes the ``x0`` fit nonlinear
+(the sign of the output before the fold is not seen), so every block's
+``x0`` is fitted by least squares through the fold itself, from the linear
+estimates that take the block's first samples as lying above and below the
+fold. The level is fitted by a grid over the output's range and bounded
+Brent; a level below every output is the nominal model (nothing folds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares, minimize_scalar
+
+from jitterloop.plant.effects import AbsoluteOutput, sampled_response
+
+from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, Ranges, register
+
+__all__ = ["AbsoluteOutputHooks", "predict_folded"]
+
+
+def _block(part, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Prediction and ``x0`` of one contiguous block with the fold at ``level``."""
+    r = sampled_response(part.plant, part.h, part.u, part.base_effects(), u_init=float(part.u[0]),
+                         O=part.free(part.plant))
+    fold = AbsoluteOutput(level)
+
+    def res(x):
+        return part.y - fold.map_output(r.y_forced + r.O @ x)
+
+    best = None
+    for sign in (1.0, -1.0):  # the block's output before the fold taken above, then below the level
+        x, *_ = np.linalg.lstsq(r.O, level + sign * (part.y - level) - r.y_forced, rcond=None)
+        out = least_squares(res, x, max_nfev=20 * (x.size + 1))
+        if best is None or out.cost < best.cost:
+            best = out
+    return fold.map_output(r.y_forced + r.O @ best.x), best.x
+
+
+def predict_folded(seg, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Free-run output of the nominal model folded at ``level`` on ``seg`` (each block its own ``x0``).
+
+    Returns
+    -------
+    y : ndarray
+    x0 : ndarray
+        The first block's initial state (the plant's, as :func:`..simulation.predict_state`).
+    """
+    outs = [_block(p, level) for p in seg.pieces]
+    return np.concatenate([o[0] for o in outs]), outs[0][1]
+
+
+def _sse(seg, level: float) -> float:
+    r = seg.y - predict_folded(seg, level)[0]
+    v = float(r @ r)
+    return v if np.isfinite(v) else float("inf")
+
+
+class AbsoluteOutputHooks(DiagnosisEffect):
+    """A sensor that reads the output's magnitude about a fold level."""
+
+    name = "absolute_output"
+    what = "a sign-blind (absolute-value) output: the measurement folds the output about a level"
+
+    def applies(self, seg) -> bool:
+        return not seg.extra  # an exported model's own output effects would sit between the plant and the fold
+
+    def fit(self, seg):
+        if not self.applies(seg):
+            return None
+        lo, hi = float(np.min(seg.y)), float(np.max(seg.y))
+        span = (hi - lo) or 1.0
+        grid = np.linspace(lo - 0.25 * span, lo + 0.75 * span, 9)
+        costs = np.array([_sse(seg, g) for g in grid])
+        i = int(np.argmin(costs))
+        a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+        level = float(grid[i])
+        out = minimize_scalar(lambda v: _sse(seg, v), bounds=(a, b), method="bounded",
+                              options={"xatol": 1e-4 * span})
+        if out.fun < costs[i]:
+            level = float(out.x)
+        return Fitted(self.name, {"level": level}, (AbsoluteOutput(level),), 1)
+
+    def predict(self, fitted, seg):
+        return predict_folded(seg, fitted.parameters["level"])[0], {}
+
+    def implausible(self, params, ranges: Ranges):
+        return ""
+
+    def size(self, params, h):
+        return f"fold at level {params['level']:.4g}"
+
+    def case_parameters(self, m, h, su, sy, sign):
+        return {"level": 0.0}
+
+
+register(AbsoluteOutputHooks())
