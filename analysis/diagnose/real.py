@@ -16,6 +16,7 @@ stored in :data:`REAL_DATASETS` so the diagnosis does not refit them.
 
     python -m jitterloop.analysis.diagnose.real          # the Markdown table
     python -m jitterloop.analysis.diagnose.real --json   # the rows
+    python -m jitterloop.analysis.diagnose.real dryer --skip state_nonlinearity  # one data set, fewer candidates
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from jitterloop.plant.lti import LtiPlant
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel, load_csv, load_model
 from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
 
-__all__ = ["RealDataset", "REAL_DATASETS", "REAL_ROOT", "fit_output_error", "fit_modal_frf", "real_rows", "real_table"]
+__all__ = ["RealDataset", "REAL_DATASETS", "REAL_ROOT", "fit_output_error", "fit_modal_frf", "real_row", "real_rows", "real_table", "verdict"]
 
 #: The copies inside the package (``analysis/diagnose/data/real/``, each with its README: source, citation).
 REAL_ROOT = Path(__file__).resolve().parent / "data" / "real"
@@ -341,7 +342,7 @@ REAL_DATASETS: dict[str, RealDataset] = {
             "the data's model.toml: continuous-time output-error fit (6 poles, 2 zeros) on the estimation part "
             "(benchmark samples 1-100000, not shipped); 76.5 % on the test part",
             model_file="wiener_hammerstein/model.toml",
-            window=(5000, 17000),
+            window=(5000, 9000),
             physics="a static (diode) nonlinearity between two linear filters (Wiener-Hammerstein)",
             right=(),
             reference="no single-block term of the vocabulary: a filter follows the nonlinearity",
@@ -357,7 +358,7 @@ REAL_DATASETS: dict[str, RealDataset] = {
             "FRF error 18 %; free-run fit 82.1 % on level 1 and -52.4 % on level 7 (periods 2-9). A "
             "higher order does not survive the polynomial realisation (coefficients beyond 1e21); the "
             "random-start output-error fit diverges on these lightly damped modes",
-            window=(8192, 16384),
+            window=(8192, 12288),
             physics="clearance and friction in the wing-payload joint: torsion mode 7.32 -> 7.23 Hz and "
                     "much higher damping at level 7 (amplitude-dependent stiffness and damping)",
             right=("state_nonlinearity", "backlash", "coulomb_friction", "asymmetric_friction"),
@@ -388,17 +389,30 @@ def verdict(r: RealDataset, d) -> str:
     return "wrong"
 
 
+def real_row(name: str, d, data_len: int, seconds: float = float("nan"), cpu_seconds: float = float("nan")) -> dict:
+    """One row of :func:`real_rows` from the diagnosis ``d`` of data set ``name``."""
+    r = REAL_DATASETS[name]
+    return {
+        "name": name, "samples": int(data_len), "physics": r.physics, "effects": _effects_of(d),
+        "reference": r.reference, "fit_before": float(d.fit_before), "fit_after": float(d.fit_after),
+        "unexplained": bool(d.unexplained),
+        "missing": [t["term"] for t in (d.unexplained or {}).get("terms", [])],
+        "verdict": verdict(r, d), "seconds": float(seconds), "cpu_seconds": float(cpu_seconds),
+    }
+
+
 def real_rows(names=None, candidates=None) -> list[dict]:
     """Diagnose every data set (or ``names``) against its nominal model.
 
     Returns
     -------
     list of dict
-        Per data set: ``name``, ``physics``, ``effects`` (what the tool
-        names), ``reference`` (published or derived values), ``fit_before``,
-        ``fit_after`` (held out), ``missing`` (the FROLS terms of
-        ``unexplained``), ``verdict`` (:func:`verdict`), ``seconds`` (wall)
-        and ``cpu_seconds`` (this process; the machine is shared).
+        Per data set (:func:`real_row`): ``name``, ``samples``, ``physics``,
+        ``effects`` (what the tool names), ``reference`` (published or derived
+        values), ``fit_before``, ``fit_after`` (held out), ``unexplained``,
+        ``missing`` (its FROLS terms), ``verdict`` (:func:`verdict`),
+        ``seconds`` (wall) and ``cpu_seconds`` (this process: the machine may
+        be shared).
     """
     from jitterloop.analysis.diagnose.core import DEFAULT_CANDIDATES, diagnose
 
@@ -408,14 +422,7 @@ def real_rows(names=None, candidates=None) -> list[dict]:
         data, model = r.load(), r.model()
         t0, c0 = time.perf_counter(), time.process_time()
         d = diagnose(data, model, candidates or DEFAULT_CANDIDATES)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        rows.append({
-            "name": name, "samples": len(data), "physics": r.physics, "effects": _effects_of(d),
-            "reference": r.reference, "fit_before": float(d.fit_before), "fit_after": float(d.fit_after),
-            "unexplained": bool(d.unexplained),
-            "missing": [t["term"] for t in (d.unexplained or {}).get("terms", [])],
-            "verdict": verdict(r, d), "seconds": wall, "cpu_seconds": cpu,
-        })
+        rows.append(real_row(name, d, len(data), time.perf_counter() - t0, time.process_time() - c0))
     return rows
 
 
@@ -446,8 +453,16 @@ def main(argv=None) -> int:
     p.add_argument("names", nargs="*", choices=[[], *REAL_DATASETS], metavar="NAME",
                    help=f"data sets (default all: {', '.join(REAL_DATASETS)})")
     p.add_argument("--json", action="store_true", help="print the rows as JSON instead of the table")
+    p.add_argument("--skip", default="", metavar="EFFECT,...",
+                   help="candidates to leave out (e.g. the slow coulomb_friction,asymmetric_friction,state_nonlinearity)")
     args = p.parse_args(argv)
-    rows = real_rows(args.names or None)
+    from jitterloop.analysis.diagnose.core import DEFAULT_CANDIDATES
+
+    skip = {s for s in args.skip.split(",") if s}
+    unknown = sorted(skip - set(DEFAULT_CANDIDATES))
+    if unknown:
+        p.error(f"--skip: unknown effect(s) {', '.join(unknown)}; valid: {', '.join(DEFAULT_CANDIDATES)}")
+    rows = real_rows(args.names or None, [c for c in DEFAULT_CANDIDATES if c not in skip])
     print(json.dumps(rows, indent=2) if args.json else real_table(rows))
     return 0
 

@@ -8,6 +8,12 @@ unexplained (:func:`jitterloop.analysis.diagnose.real.verdict`). The robot
 arm is the negative control (no false alarm); so is the dryer against its
 full model (the dead time included), while the same model without its
 delay must give the dead time back.
+
+Time: the three candidates that run a hybrid or Runge-Kutta simulation in
+Python (``coulomb_friction``, ``asymmetric_friction``, ``state_nonlinearity``)
+cost minutes of CPU each on these records, so the tests leave them out
+(:data:`CANDIDATES`); the README's table (``python -m
+jitterloop.analysis.diagnose.real``) runs the whole vocabulary.
 """
 
 import gzip
@@ -20,17 +26,22 @@ import pytest
 from scipy import signal
 
 from jitterloop.analysis.diagnose import diagnose, fit_percent
+from jitterloop.analysis.diagnose.core import DEFAULT_CANDIDATES
 from jitterloop.analysis.diagnose.data import DataError, load_csv
-from jitterloop.analysis.diagnose.real import REAL_DATASETS, REAL_ROOT, real_table, verdict
+from jitterloop.analysis.diagnose.real import REAL_DATASETS, REAL_ROOT, real_row, real_table, verdict
 from jitterloop.analysis.diagnose.simulation import Segment, predict
 
 REPO = Path(__file__).resolve().parents[2]
+
+#: The vocabulary without the force effects simulated in Python (time; see the module docstring).
+SLOW = ("coulomb_friction", "asymmetric_friction", "state_nonlinearity")
+CANDIDATES = tuple(c for c in DEFAULT_CANDIDATES if c not in SLOW)
 
 
 @lru_cache(maxsize=None)
 def _diagnosis(name):
     r = REAL_DATASETS[name]
-    return diagnose(r.load(), r.model())
+    return diagnose(r.load(), r.model(), CANDIDATES)
 
 
 def test_real_data_ship_with_the_repository_and_their_readmes():
@@ -105,3 +116,51 @@ def test_robot_arm_no_false_alarm():
     assert fit_percent(second.y, predict(Segment(r.model().plant, data.h, second.u, second.y))) > 85.0
     d = _diagnosis("robot_arm")
     assert not d.mismatch and d.effect == "none"
+
+
+def test_dryer_with_its_full_model_no_false_alarm():
+    d = _diagnosis("dryer_with_delay")
+    assert d.effect == "none" and not d.mismatch
+
+
+def test_dryer_without_its_delay_gives_the_dead_time_back():
+    """The README's impulse response: first clearly non-zero coefficient at lag 3, i.e. 2 samples (0.16 s)
+    beyond the zero-order hold; the tool must find that, within a quarter of a sample."""
+    d = _diagnosis("dryer")
+    assert d.effect == "dead_time"
+    assert d.parameters["delay"] == pytest.approx(0.16, abs=0.02)
+    assert d.fit_after > d.fit_before + 20.0
+
+
+def test_coupled_drives_sign_blind_sensor_is_named():
+    """y = |G u|: the fold at level 0 (a pulse counter cannot see the direction), to 2 % of the output's span."""
+    r = REAL_DATASETS["coupled_drives"]
+    d = _diagnosis("coupled_drives")
+    assert d.effect == "absolute_output"
+    assert d.parameters["level"] == pytest.approx(0.0, abs=0.02 * np.ptp(r.load().y))
+    assert d.fit_before < 0.0 < 60.0 < d.fit_after
+    # a filter after the rectifier and an amplitude-dependent gain remain: said, not hidden
+    assert d.unexplained and "Still unexplained" in d.explanation
+
+
+@pytest.mark.parametrize("name", sorted(REAL_DATASETS))
+def test_every_answer_is_the_documented_physics_or_says_what_is_unexplained(name):
+    r = REAL_DATASETS[name]
+    d = _diagnosis(name)
+    v = verdict(r, d)
+    assert v in ("right", "unexplained"), (d.effect, d.parameters)
+    if v == "unexplained":
+        assert d.unexplained["terms"] or not (d.unexplained["white"] and d.unexplained["independent"])
+        assert "unexplained" in d.explanation
+    if d.effect == "none" and not (d.evidence.resid.white and d.evidence.resid.independent):
+        assert "structure remains unexplained" in d.explanation
+
+
+def test_real_table_renders_the_rows():
+    d = _diagnosis("dryer")
+    row = real_row("dryer", d, 1000, 2.0, 1.5)
+    text = real_table([row])
+    line = text.splitlines()[2]
+    assert line.startswith("| dryer (1000) | transport delay")
+    assert "`dead_time`" in line and f"delay = {d.parameters['delay']:.4g}" in line and "0.16 s" in line
+    assert f"{d.fit_before:.1f} -> {d.fit_after:.1f} %" in line and "| right |" in line and "| 2 (2) |" in line
