@@ -21,25 +21,32 @@ from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, R
 __all__ = ["AbsoluteOutputHooks", "predict_folded"]
 
 
-def _block(part, level: float) -> tuple[np.ndarray, np.ndarray]:
-    """Prediction and ``x0`` of one contiguous block with the fold at ``level``."""
-    r = sampled_response(part.plant, part.h, part.u, part.base_effects(), u_init=float(part.u[0]),
-                         O=part.free(part.plant))
+def _responses(seg) -> list:
+    """Every block's nominal forced and free response (they do not depend on the level: computed once)."""
+    return [(p, sampled_response(p.plant, p.h, p.u, p.base_effects(), u_init=float(p.u[0]), O=p.free(p.plant)))
+            for p in seg.pieces]
+
+
+def _block(part, r, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Prediction and ``x0`` of one contiguous block (nominal response ``r``) with the fold at ``level``."""
     fold = AbsoluteOutput(level)
 
     def res(x):
         return part.y - fold.map_output(r.y_forced + r.O @ x)
 
+    def jac(x):  # d|v - level| / dx = sign(v - level) O
+        return -np.sign(r.y_forced + r.O @ x - level)[:, None] * r.O
+
     best = None
     for sign in (1.0, -1.0):  # the block's output before the fold taken above, then below the level
         x, *_ = np.linalg.lstsq(r.O, level + sign * (part.y - level) - r.y_forced, rcond=None)
-        out = least_squares(res, x, max_nfev=20 * (x.size + 1))
+        out = least_squares(res, x, jac=jac, max_nfev=20 * (x.size + 1))
         if best is None or out.cost < best.cost:
             best = out
     return fold.map_output(r.y_forced + r.O @ best.x), best.x
 
 
-def predict_folded(seg, level: float) -> tuple[np.ndarray, np.ndarray]:
+def predict_folded(seg, level: float, responses=None) -> tuple[np.ndarray, np.ndarray]:
     """Free-run output of the nominal model folded at ``level`` on ``seg`` (each block its own ``x0``).
 
     Returns
@@ -48,12 +55,12 @@ def predict_folded(seg, level: float) -> tuple[np.ndarray, np.ndarray]:
     x0 : ndarray
         The first block's initial state (the plant's, as :func:`..simulation.predict_state`).
     """
-    outs = [_block(p, level) for p in seg.pieces]
+    outs = [_block(p, r, level) for p, r in (responses or _responses(seg))]
     return np.concatenate([o[0] for o in outs]), outs[0][1]
 
 
-def _sse(seg, level: float) -> float:
-    r = seg.y - predict_folded(seg, level)[0]
+def _sse(seg, level: float, responses) -> float:
+    r = seg.y - predict_folded(seg, level, responses)[0]
     v = float(r @ r)
     return v if np.isfinite(v) else float("inf")
 
@@ -72,12 +79,13 @@ class AbsoluteOutputHooks(DiagnosisEffect):
             return None
         lo, hi = float(np.min(seg.y)), float(np.max(seg.y))
         span = (hi - lo) or 1.0
+        resp = _responses(seg)
         grid = np.linspace(lo - 0.25 * span, lo + 0.75 * span, 9)
-        costs = np.array([_sse(seg, g) for g in grid])
+        costs = np.array([_sse(seg, g, resp) for g in grid])
         i = int(np.argmin(costs))
         a, b = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
         level = float(grid[i])
-        out = minimize_scalar(lambda v: _sse(seg, v), bounds=(a, b), method="bounded",
+        out = minimize_scalar(lambda v: _sse(seg, v, resp), bounds=(a, b), method="bounded",
                               options={"xatol": 1e-4 * span})
         if out.fun < costs[i]:
             level = float(out.x)
