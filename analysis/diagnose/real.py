@@ -73,6 +73,10 @@ class RealDataset:
     right : tuple of str
         The effects of the vocabulary that name that physics (``("none",)``
         for a linear record).
+    near : tuple of str
+        Effects with the documented nonlinearity's shape at another point of
+        the loop (a saturation at the input for a saturating nonlinearity
+        between two filters).
     reference : str
         The published or physically derived parameter values.
     """
@@ -91,6 +95,7 @@ class RealDataset:
     physics: str = ""
     right: tuple = ()
     reference: str = ""
+    near: tuple = ()
 
     def operating_point(self) -> tuple[float, float]:
         """``(u0, y0)`` of the model file's ``[operating_point]`` (zeros without one)."""
@@ -345,6 +350,7 @@ REAL_DATASETS: dict[str, RealDataset] = {
             window=(5000, 9000),
             physics="a static (diode) nonlinearity between two linear filters (Wiener-Hammerstein)",
             right=(),
+            near=("saturation", "output_saturation", "static_output_nonlinearity"),
             reference="no single-block term of the vocabulary: a filter follows the nonlinearity",
         ),
         RealDataset(
@@ -377,16 +383,24 @@ def _effects_of(d) -> list[dict]:
 
 
 def verdict(r: RealDataset, d) -> str:
-    """``"right"``: the tool names the documented physics (or ``none`` on a linear record);
-    ``"unexplained"``: it says structure remains unexplained (no right term available or found);
-    ``"wrong"``: a confident answer that is not the documented physics.
+    """How the answer stands against the documented physics.
+
+    ``"right"``: the tool names the documented physics (``none`` on a linear
+    record); ``"near"``: the documented nonlinearity's shape at another
+    point of the loop (:attr:`RealDataset.near`); ``"unexplained"``: ``none``,
+    and it says structure remains unexplained; ``"other, rest unexplained"``:
+    another effect improves the fit, and it says what remains is unexplained;
+    ``"wrong"``: a confident answer that is not the documented physics, or
+    ``none`` without saying so.
     """
     names = [e["effect"] for e in _effects_of(d)] or ["none"]
     if names[0] in r.right or (names == ["none"] and r.right == ("none",)):
         return "right"
-    if d.unexplained:
-        return "unexplained"
-    return "wrong"
+    if names[0] in r.near:
+        return "near"
+    if not d.unexplained:
+        return "wrong"
+    return "unexplained" if names == ["none"] else "other, rest unexplained"
 
 
 def real_row(name: str, d, data_len: int, seconds: float = float("nan"), cpu_seconds: float = float("nan")) -> dict:

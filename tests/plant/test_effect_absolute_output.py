@@ -66,3 +66,17 @@ def test_diagnosis_fits_the_fold_level_and_every_blocks_state():
     # the nominal linear model cannot follow the fold: the effect removes most of its misfit
     from jitterloop.analysis.diagnose.simulation import predict
     assert np.sum((y - yhat) ** 2) < 0.05 * np.sum((y - predict(seg)) ** 2)
+
+
+def test_outputs_below_the_fold_rule_it_out():
+    """A two-sided signal (no fold) has many samples below any fold level inside its range."""
+    u = _prbs(400, 2)
+    y = simulate(PLANT, H, u).y + 0.01 * np.random.default_rng(0).standard_normal(400)
+    seg = join([Segment(PLANT, H, u[a:a + 100], y[a:a + 100], t0=a * H) for a in range(0, 400, 100)])
+    hooks = registered("absolute_output")
+    f = hooks.fit(seg)
+    share = np.mean(y < f.parameters["level"] - 0.05 * np.ptp(y))
+    ok, note = hooks.evidence(f, None)
+    assert ok == (share <= 0.01) and (ok or "below the fold level" in note)
+    folded = join([Segment(PLANT, H, s.u, np.abs(s.y)) for s in seg.pieces])
+    assert hooks.evidence(hooks.fit(folded), None)[0]

@@ -7,6 +7,9 @@ O x0`` linear in the initial state: the fold makes the ``x0`` fit nonlinear
 estimates that take the block's first samples as lying above and below the
 fold. The level is fitted by a grid over the output's range and bounded
 Brent; a level below every output is the nominal model (nothing folds).
+A folded reading never lies below its fold: when more than 1 % of the
+measured outputs lie clearly (5 % of the span) below the fitted level, the
+candidate is ruled out (it would be clipping peaks, not folding a sign).
 """
 
 from __future__ import annotations
@@ -18,7 +21,12 @@ from jitterloop.plant.effects import AbsoluteOutput, sampled_response
 
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, Ranges, register
 
-__all__ = ["AbsoluteOutputHooks", "predict_folded"]
+__all__ = ["AbsoluteOutputHooks", "predict_folded", "BELOW", "MAX_BELOW"]
+
+#: Measured outputs more than ``BELOW`` times the output's span below the fold level count as below it ...
+BELOW = 0.05
+#: ... and more than this share of them rules a fold out (the defining observable of a folded reading).
+MAX_BELOW = 0.01
 
 
 def _responses(seg) -> list:
@@ -89,7 +97,16 @@ class AbsoluteOutputHooks(DiagnosisEffect):
                               options={"xatol": 1e-4 * span})
         if out.fun < costs[i]:
             level = float(out.x)
-        return Fitted(self.name, {"level": level}, (AbsoluteOutput(level),), 1)
+        below = float(np.mean(seg.y < level - BELOW * span))
+        return Fitted(self.name, {"level": level}, (AbsoluteOutput(level),), 1, {"below": below})
+
+    def evidence(self, fitted, ctx):
+        # a folded reading never lies below the fold (up to noise): outputs below it rule the fold out
+        below = fitted.extra.get("below", 0.0)
+        if below > MAX_BELOW:
+            return False, (f"{100 * below:.1f} % of the measured outputs lie more than {100 * BELOW:.0f} % of "
+                           f"the span below the fold level: a folded reading cannot")
+        return True, ""
 
     def predict(self, fitted, seg):
         return predict_folded(seg, fitted.parameters["level"])[0], {}
