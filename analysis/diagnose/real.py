@@ -455,9 +455,10 @@ def real_table(rows=None) -> str:
         if w["unexplained"]:
             named += " + unexplained" + (f" (missing: {', '.join(w['missing'])})" if w["missing"] else "")
         params = "; ".join(", ".join(f"{k} = {_fmt(v)}" for k, v in e["parameters"].items()) for e in w["effects"])
-        lines.append(f"| {w['name']} ({w['samples']}) | {w['physics']} | {named} | {params or '-'} vs "
-                     f"{w['reference']} | {w['fit_before']:.1f} -> {w['fit_after']:.1f} % | {w['verdict']} | "
-                     f"{w['seconds']:.0f} ({w['cpu_seconds']:.0f}) |")
+        cells = [f"{w['name']} ({w['samples']})", w["physics"], named, f"{params or '-'} vs {w['reference']}",
+                 f"{w['fit_before']:.1f} -> {w['fit_after']:.1f} %", w["verdict"],
+                 f"{w['seconds']:.0f} ({w['cpu_seconds']:.0f})"]
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return "\n".join(lines)
 
 
