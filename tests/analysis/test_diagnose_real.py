@@ -150,7 +150,7 @@ ANSWERS = {
     "buck_converter": ("actuator_lag", "other, rest unexplained"),  # an extra lag for a 2nd-order misfit
     "ball_beam": ("gain_mismatch", "other, rest unexplained"),  # unstable plant under feedback
     "wiener_hammerstein": ("saturation", "near"),  # the saturating diode, placed before the first filter
-    "f16_gvt": ("none", "unexplained"),  # amplitude-dependent stiffness and damping beyond the library
+    "f16_gvt": ("gain_mismatch", "other, rest unexplained"),  # the extra damping at level 7 as a lower gain
 }
 
 
