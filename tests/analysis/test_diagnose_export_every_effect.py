@@ -38,6 +38,7 @@ CONFIGS = {
     "input_offset": ("motor", "open", 0),
     "asymmetric_friction": ("motor", "open", 0),
     "state_nonlinearity": ("motor", "open", 0),
+    "absolute_output": ("second", "open", 0),
 }
 
 #: Effects that fail, with the measured reason (strict: a fix makes the test pass and then fail as XPASS).
@@ -50,6 +51,8 @@ KNOWN_FAILURES = {
                            "(predict, not refined on the hybrid flow as candidates are): held-out fit 94.38 % "
                            "where the refined x0 gives 94.53 % (first diagnosis 94.49 %), and backlash, "
                            "dead_time, dead_zone earn a score of 31-34 on that start-up misfit",
+    "absolute_output": "not in the case generator (cases.GENERATED_EFFECTS); and a model file holding the fold "
+                       "would have its x0 fitted linearly by the nominal run, not through the fold",
     "packet_loss": "generated packet-loss cases are answered none (0 of 18 configurations, seeds 0-2); a "
                    "chosen packet_loss also stops diagnose at x0 (the sampled route needs the lost mask)",
 }
