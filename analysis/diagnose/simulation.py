@@ -97,6 +97,10 @@ class Segment:
         """The nominal model's own effects: its input delay, then the model's ``extra`` effects."""
         return ([DeadTime(self.input_delay)] if self.input_delay > 0 else []) + list(self.extra)
 
+    def model_free(self) -> np.ndarray:
+        """:meth:`free` of the plant the nominal model runs (an exported actuator lag adds a state)."""
+        return self.free(augmented_plant(self.plant, self.base_effects()))
+
     def free(self, plant: LtiPlant) -> np.ndarray:
         key = (plant.num, plant.den)
         if key not in self._O:

@@ -43,10 +43,6 @@ CONFIGS = {
 
 #: Effects that fail, with the measured reason (strict: a fix makes the test pass and then fail as XPASS).
 KNOWN_FAILURES = {
-    "quantization": "against a model that already quantises, a second quantization candidate is credited the "
-                    "rounding variance step^2/12 again (held_out_sse): score 352, named again",
-    "actuator_lag": "forced_and_free takes the free response of the nominal plant (order 1) while the model's "
-                    "actuator lag augments the state (order 2): ValueError in sampled_response, diagnose stops",
     "asymmetric_friction": "the diagnosis's nominal run of a model with a force effect fits x0 by the linear model "
                            "(predict, not refined on the hybrid flow as candidates are): held-out fit 94.38 % "
                            "where the refined x0 gives 94.53 % (first diagnosis 94.49 %), and backlash, "

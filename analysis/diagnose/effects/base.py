@@ -310,7 +310,7 @@ def forced_and_free(seg: Segment) -> tuple[np.ndarray, np.ndarray]:
     forced, frees = [], []
     for part in seg.pieces:
         r = sampled_response(part.plant, part.h, part.u, part.base_effects(), u_init=float(part.u[0]),
-                             O=part.free(part.plant))
+                             O=part.model_free())
         forced.append(r.y_forced)
         frees.append(r.O)
     O = np.zeros((seg.n, sum(f.shape[1] for f in frees)))

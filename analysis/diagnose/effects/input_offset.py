@@ -25,7 +25,7 @@ def unit_input_response(seg) -> np.ndarray:
     out = []
     for part in seg.pieces:
         r = sampled_response(part.plant, part.h, np.ones(part.n), part.base_effects(), u_init=1.0,
-                             O=part.free(part.plant))
+                             O=part.model_free())
         out.append(r.y_forced)
     return np.concatenate(out)
 

@@ -23,6 +23,10 @@ class QuantizationHooks(DiagnosisEffect):
     name = "quantization"
     what = "quantisation of the measured output"
 
+    def applies(self, seg):
+        # a model that already rounds its output explains the lattice: its rounding error is not explained twice
+        return not any(isinstance(e, Quantization) for e in seg.extra)
+
     def fit(self, seg):
         q = lattice_step(seg.y)
         if q is None:
