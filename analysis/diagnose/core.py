@@ -178,22 +178,29 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         if any(f is None for f in fits):
             continue
         try:
-            parts = [hooks.predict(fits[i], folds[i])[0] for i in range(2)]
+            outs = [hooks.predict(fits[i], folds[i]) for i in range(2)]
         except (EffectError, np.linalg.LinAlgError, ValueError):
             continue  # the fitted model cannot run on the other fold (diverges): not a candidate
+        parts = [o[0] for o in outs]
+        # a latent-input candidate credits its held-out marginal likelihood as an equivalent SSE
+        own = [o[1].get("held_out_sse") for o in outs]
         yv = np.concatenate(parts)
         rv = y_judged - yv
         if not np.all(np.isfinite(rv)):
             continue
-        sse = hooks.held_out_sse(fits[0], float(rv @ rv), sse0, rv.size)
+        sse = hooks.held_out_sse(fits[0], float(rv @ rv) if None in own else sum(own), sse0, rv.size)
         sc = score(sse0, sse, hooks.complexity(fits[0], {}), n_eff)
         eligible, note = True, ""
+        check = hooks.held_out_check([o[1] for o in outs])  # a candidate's own held-out model check
         if sse > (1.0 - MIN_GAIN) * sse0:
             note = f"removes less than {100 * MIN_GAIN:.0f} % of the residual energy"
+        elif check:
+            note = check
         elif len(blocks) > 1:
             # a real effect improves both folds; one that helps one fold and hurts the other fits noise
-            worse = [i for i in range(2) if hooks.held_out_sse(fits[i], _sse(folds[i].y - parts[i]), fold_sse0[i],
-                                                                folds[i].n) > fold_sse0[i]]
+            fold_sse = [_sse(folds[i].y - parts[i]) if own[i] is None else own[i] for i in range(2)]
+            worse = [i for i in range(2)
+                     if hooks.held_out_sse(fits[i], fold_sse[i], fold_sse0[i], folds[i].n) > fold_sse0[i]]
             if worse:
                 note = "improves one fold of the cross-validation and worsens the other"
         fitted[name] = (fits[0], yv)
@@ -256,7 +263,8 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     f = registered(best.effect).refit(f, judged)
     params = dict(f.parameters)
     y_aug, _ = predict_candidate(f, full)
-    x0 = predict_state(first, f.effects, refine=True)[1]
+    # a latent-loss model's state is reported with no command of the first block taken as lost
+    x0 = predict_state(first, f.effects, refine=True, lost=np.zeros(first.n, bool))[1]
     ev = Evidence(resid_after=resid_test(data.y - y_aug, data.u), **evidence_kwargs)
     unexplained = _unexplained(model, data, full, y_aug, ev.resid_after)
     text = explain(best.effect, params, fit_before, best.fit, ev, located, h, implausible=implausible,

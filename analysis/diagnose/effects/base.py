@@ -151,6 +151,13 @@ class DiagnosisEffect:
         """The held-out sum of squares credited to the candidate (default: as measured)."""
         return sse
 
+    def held_out_check(self, facts: list) -> str:
+        """Why the candidate's own check of the held-out folds fails ("" when it passes; default: no check).
+
+        ``facts``: the per-fold facts :meth:`predict` returned on the folds it was judged on.
+        """
+        return ""
+
     def delay_of(self, fitted: Fitted) -> float:
         """Mean delay (s) of a ``delay_evidence`` effect."""
         return 0.0

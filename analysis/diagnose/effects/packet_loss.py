@@ -28,7 +28,8 @@ from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, r
 from jitterloop.analysis.diagnose.simulation import Segment, join, predict
 
 __all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml",
-           "refit_loss_rate", "expected_applied", "expected_segment"]
+           "refit_loss_rate", "expected_applied", "expected_segment", "HeldOutEvidence", "held_out_evidence",
+           "mean_shift_z", "MEAN_SHIFT_Z"]
 
 
 def _pulse_response(seg: Segment, n: int) -> tuple[np.ndarray, int]:
@@ -238,6 +239,103 @@ def expected_segment(seg: Segment, p: float) -> Segment:
                    extra=seg.extra)
 
 
+@dataclass(frozen=True)
+class HeldOutEvidence:
+    """The held-out marginal likelihood of the loss model against the nominal one (:func:`held_out_evidence`).
+
+    Attributes
+    ----------
+    sse0 : float
+        Nominal sum of squares on the block(s) (initial state fitted per block).
+    expected_sse : float
+        ``E_q ||y - yhat||^2`` under the loss posterior ``q``.
+    kl : float
+        ``sum_k KL(q_k || p)`` over the observable commands (nats).
+    n : int
+        Samples.
+    """
+
+    sse0: float
+    expected_sse: float
+    kl: float
+    n: int
+
+    @property
+    def log_ratio(self) -> float:
+        """Lower bound of ``ln p(y | loss model) - ln p(y | nominal)``, noise variance profiled in both."""
+        return 0.5 * self.n * float(np.log(self.sse0 / self.expected_sse)) - self.kl
+
+    @property
+    def sse_equivalent(self) -> float:
+        """The sum of squares a Gaussian predictor would need for the same held-out likelihood."""
+        return self.expected_sse * float(np.exp(2.0 * self.kl / self.n))
+
+
+def held_out_evidence(seg: Segment, p: float, sigma2: float) -> HeldOutEvidence:
+    """Variational lower bound of the loss model's marginal likelihood on data it was not fitted on.
+
+    Why this is an honest held-out judgement: the rate ``p`` (and the noise
+    level the posterior uses) come from other data; on ``seg`` nothing is
+    fitted. The latent losses are integrated out, not chosen:
+    ``ln p(y) >= E_q[ln p(y | L)] - KL(q || Bernoulli(p))`` for *any*
+    distribution ``q`` of the loss pattern ``L`` (Jensen), so the mean-field
+    posterior of :func:`loss_posteriors` only tightens a bound on the
+    probability the model, fixed beforehand, gave the data. Each loss it
+    uses costs ``-ln p`` nats and each receipt ``-ln(1 - p)``: explaining a
+    residual by losses the rate makes improbable lowers the evidence. With
+    the noise variance profiled (as the score does for every candidate)
+    ``ln p(y) - ln p0(y) >= n/2 ln(SSE0 / E_q SSE) - KL``; the score's units
+    follow from ``score = n_eff ln(SSE0 / SSE)``, twice a Gaussian log
+    likelihood ratio scaled by ``n_eff / n``, through
+    :attr:`HeldOutEvidence.sse_equivalent`.
+    """
+    post = loss_posteriors(seg, p, sigma2)
+    sse0 = float(np.sum((seg.y - predict(seg)) ** 2))
+    obs = post.observable
+    q = np.clip(post.q[obs], 1e-15, 1.0 - 1e-15)
+    kl = float(np.sum(q * np.log(q / p) + (1.0 - q) * np.log((1.0 - q) / (1.0 - p))))
+    # the posterior's variational noise estimate is E_q SSE / n (block-weighted for joined blocks)
+    return HeldOutEvidence(sse0, post.sigma2 * seg.n, max(kl, 0.0), seg.n)
+
+
+#: One-sided 99 % level of :func:`mean_shift_z` beyond which the held-out data falsify the loss model.
+MEAN_SHIFT_Z = 2.576
+
+
+def mean_shift_z(r, shift) -> float:
+    """How far the held-out data contradict the mean output shift the loss model predicts (a z value).
+
+    Why: under i.i.d. losses of rate ``p`` the mean output is the nominal
+    model driven by the expected applied input, so the nominal residual is
+    ``r = shift + eps`` with ``shift`` the change of that mean prediction and
+    ``eps`` of mean zero (noise and the randomness of the losses). Then
+    ``shift . (shift - r) = -shift . eps`` has mean zero, and a large
+    positive value says the mean prediction is worse than the model allows
+    (it moves the prediction away from the data). A friction or a cubic
+    spring that the loss likelihood partly absorbs fails here: holding some
+    commands at random cannot make the *average* output move the wrong way.
+    The spread of ``shift . eps`` is ``sigma ||shift||`` for white ``eps``,
+    widened by ``sqrt(n / n_eff)`` for a coloured one (Bartlett). Nothing is
+    fitted: ``shift`` comes from the rate fitted on other data.
+
+    Examples
+    --------
+    >>> round(mean_shift_z([1.0, -1.0, 1.0, -1.0], [0.0, 0.0, 0.0, 0.0]), 6)
+    0.0
+    """
+    from jitterloop.analysis.diagnose.residual import effective_samples
+
+    r = np.asarray(r, float)
+    d = np.asarray(shift, float)
+    nd = float(np.sqrt(d @ d))
+    if nd == 0.0:
+        return 0.0
+    eps = r - d
+    sigma = float(np.sqrt(eps @ eps / eps.size)) or 1e-300
+    widen = np.sqrt(eps.size / effective_samples(eps))
+    return float(d @ (d - r) / (sigma * nd * widen))
+
+
 def refit_loss_rate(fitted: Fitted, seg: Segment) -> Fitted:
     """The packet-loss candidate re-estimated by the same EM on ``seg`` (the whole record).
 
@@ -264,10 +362,25 @@ class PacketLossHooks(DiagnosisEffect):
 
     def predict(self, fitted, seg):
         # no peeking: on data it is judged on, the candidate may not decode which commands were lost from
-        # the very outputs it predicts (that absorbs any unmodelled dynamics); it predicts with the expected
-        # applied input under the fitted rate, E[u_a(k)] = (1 - p) u(k) + p E[u_a(k - 1)], from the outputs
-        # of no block at all
-        return predict(expected_segment(seg, fitted.parameters["loss_rate"])), {}
+        # the very outputs it predicts (that absorbs any unmodelled dynamics); the prediction (fit_after) is
+        # the expected applied input under the fitted rate, E[u_a(k)] = (1 - p) u(k) + p E[u_a(k - 1)], and
+        # what the score credits is the held-out marginal likelihood with the losses integrated out at that
+        # rate (held_out_evidence: nothing fitted on the judged block)
+        p = fitted.parameters["loss_rate"]
+        ev = held_out_evidence(seg, p, fitted.extra["sigma2"])
+        y_mean = predict(expected_segment(seg, p))
+        y0 = predict(seg)
+        return y_mean, {"held_out_sse": ev.sse_equivalent, "evidence": ev,
+                        "mean_shift_z": mean_shift_z(seg.y - y0, y_mean - y0)}
+
+    def held_out_check(self, facts):
+        # the folds are independent: their z values add to a standard normal over sqrt(folds)
+        zs = [f["mean_shift_z"] for f in facts if "mean_shift_z" in f]
+        z = float(np.sum(zs) / np.sqrt(len(zs))) if zs else 0.0
+        if z > MEAN_SHIFT_Z:
+            return (f"the held-out mean output contradicts the loss model (z = {z:.1f} > {MEAN_SHIFT_Z}: the "
+                    "expected applied input moves the prediction away from the data)")
+        return ""
 
     def refit(self, fitted, seg):
         return refit_loss_rate(fitted, seg)
