@@ -76,14 +76,15 @@ def test_names_the_concealed_effect(effect, plant, loop, monkeypatch):
         assert d.fit_after > d.fit_before
 
 
-def test_packet_loss_is_not_claimed_from_the_judged_outputs():
-    """Honest held-out judgement (issue 11): a packet-loss candidate predicts held-out blocks with the expected
-    applied input, so concealed losses of the generator's size (3-10 % of the output spread) mostly fall to
-    ``none``; what matters here is that nothing else is claimed in their place."""
+def test_packet_loss_is_named_from_its_held_out_likelihood(monkeypatch):
+    """Honest held-out judgement (issue 11): the loss rate is fitted on the other fold and the judged blocks'
+    losses are integrated out (held-out marginal likelihood), not decoded from them; the generator's concealed
+    losses are still named, with the rate against the realised observable share."""
     for plant, loop in (("second", "closed"), ("motor", "open")):
-        case = generate_case("packet_loss", plant, loop, seed=0)
+        case, realised = _case_and_losses("packet_loss", plant, loop, 0, monkeypatch)
         d = diagnose(case.data, case.model)
-        assert d.effect in ("packet_loss", "none"), (plant, loop, d.effect)
+        assert d.effect == "packet_loss", (plant, loop, [(c.effect, c.score, c.note) for c in d.candidates[:3]])
+        assert abs(d.parameters["loss_rate"] - realised) <= 0.2 * realised, (plant, loop, d.parameters, realised)
 
 
 @pytest.mark.parametrize("plant, loop, coloured", [("first", "open", False), ("motor", "closed", True),
@@ -110,6 +111,9 @@ def test_candidates_are_ranked_by_the_scores_they_report(effect, plant, loop):
 #: parameter over the named ones at most), the seed-0 part of the table in docs/diagnosis.md.
 GRID = {
     "variable_delay": (4, 0.20),  # the second-order plant's short delays: variation below the noise
+    # judged by the held-out marginal likelihood (issue 11): measured 6 of 6, median error 14 % against the
+    # drawn rate (an open-loop record has few observable commands; the realised share scatters around it)
+    "packet_loss": (5, 0.25),
     # blocked cross-validation (issue 11): the first-order open-loop clean case gets a sensor offset at score 0.7
     # (it improves both folds); measured 5 of 6, was 6 of 6 with the old half split (docs/diagnosis.md)
     "none": (5, None),

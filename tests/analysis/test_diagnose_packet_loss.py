@@ -4,17 +4,33 @@
 - the mean-field posterior against exact enumeration of every loss pattern;
 - on synthetic data where the lost commands are known, the estimated rate
   against the empirical rate of the losses a loss could be seen at all;
-- no losses found in noise alone.
+- no losses found in noise alone;
+- the held-out evidence (losses integrated out at a rate fitted elsewhere)
+  against the exact marginal likelihood over every loss pattern, and the
+  held-out mean-shift check against Monte Carlo draws of the loss model;
+- on data with an unmodelled extra pole, a cubic spring or Coulomb friction
+  (no losses at all) the packet-loss candidate does not win.
 """
 
+import doctest
 import itertools
 
 import numpy as np
+import pytest
+from scipy.special import logsumexp
 
 from jitterloop.analysis.diagnose.candidates import fit_candidate, loss_posteriors, loss_rate_ml, predict_candidate, refit_loss_rate
-from jitterloop.analysis.diagnose.effects.packet_loss import expected_applied
+from jitterloop.analysis.diagnose import NominalModel, dataset_from_arrays, diagnose
+import jitterloop.analysis.diagnose.effects.packet_loss as packet_loss_hooks
+from jitterloop.analysis.diagnose.effects.packet_loss import (
+    MEAN_SHIFT_Z,
+    expected_applied,
+    expected_segment,
+    held_out_evidence,
+    mean_shift_z,
+)
 from jitterloop.analysis.diagnose.simulation import Segment, predict
-from jitterloop.plant.effects import PacketLoss, hold_lost, sampled_response
+from jitterloop.plant.effects import CoulombFriction, PacketLoss, StateNonlinearity, hold_lost, sampled_response, simulate
 from jitterloop.plant.lti import LtiPlant
 
 MOTOR = LtiPlant((2.0,), (0.5, 1.0))
@@ -149,3 +165,123 @@ def test_expected_applied_input_is_the_mean_over_drawn_losses():
     p = 0.3
     draws = np.array([hold_lost(u, rng.random(u.size) < p, u[0]) for _ in range(20000)])
     assert np.max(np.abs(draws.mean(axis=0) - expected_applied(u, p))) < 0.05
+
+
+def test_held_out_evidence_is_a_lower_bound_of_the_exact_marginal_likelihood():
+    """Thirty quiet samples (no loss can show), then twelve random commands and a hold: the variational
+    evidence at a given rate and noise against ln sum_L p(y | L) p(L) over every pattern of the thirteen
+    commands a loss can change (the commands of the quiet lead-in change nothing and sum out)."""
+    gaps = []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        lead, m, p, sigma = 30, 12, 0.15, 0.05
+        n = lead + m + 10
+        u = np.zeros(n)
+        u[lead:lead + m] = rng.normal(0.0, 1.0, m)
+        u[lead + m:] = u[lead + m - 1]
+        lost = np.zeros(n, bool)
+        lost[lead:lead + m] = rng.random(m) < p
+        y = sampled_response(MOTOR, H, u, [PacketLoss(0.5)], lost=lost, u_init=0.0).y_forced
+        y = y + sigma * rng.normal(size=n)
+        seg = Segment(MOTOR, H, u, y)
+        ev = held_out_evidence(seg, p, sigma**2)
+        s2 = sigma**2
+        bound = -0.5 * n * np.log(2 * np.pi * s2) - ev.expected_sse / (2 * s2) - ev.kl
+        r = y - predict(seg)
+        G = np.column_stack([sampled_response(MOTOR, H, np.eye(n)[k], u_init=0.0).y_forced for k in range(n)])
+        terms = []
+        for bits in itertools.product((False, True), repeat=m + 1):
+            L = np.zeros(n, bool)
+            L[lead:lead + m + 1] = bits
+            res = r - G @ (hold_lost(u, L, 0.0) - u)
+            k = int(L.sum())
+            terms.append(-(res @ res) / (2 * s2) + k * np.log(p) + (m + 1 - k) * np.log(1 - p))
+        exact = logsumexp(terms) - 0.5 * n * np.log(2 * np.pi * s2)
+        assert bound <= exact + 1e-9, (seed, bound, exact)
+        gaps.append(exact - bound)
+    # tight where the mean field finds the losses (measured below 0.9 nat in 7 of 8; seed 5 stops in a local
+    # optimum, 18.6 nats below: the bound then understates the evidence, never overstates it)
+    assert np.median(gaps) < 0.5 and sum(g < 1.0 for g in gaps) >= 6, gaps
+    # in the score's units: the likelihood-equivalent SSE reproduces the profiled log ratio
+    assert np.isclose(0.5 * ev.n * np.log(ev.sse0 / ev.sse_equivalent), ev.log_ratio)
+
+
+def _mean_shift_draws(p_true, p_model, sigma, seeds=range(200)):
+    zs = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        n = 300
+        u = np.repeat(rng.normal(0.0, 1.0, n // 5), 5)
+        y = _lossy(u, rng.random(n) < p_true, sigma, rng)
+        seg = Segment(MOTOR, H, u, y)
+        y0 = predict(seg)
+        zs.append(mean_shift_z(y - y0, predict(expected_segment(seg, p_model)) - y0))
+    return np.array(zs)
+
+
+def test_mean_shift_check_is_calibrated_under_the_loss_model_and_fails_without_losses():
+    """Monte Carlo of the loss model itself: z about standard normal, rarely beyond the level (measured
+    4.5 %, 0.5 % and 0 % at the three settings; the losses' own randomness is not Gaussian); without losses,
+    a model that claims 30 % moves the mean prediction away from the data and is rejected."""
+    for p, sigma, most in ((0.1, 0.05, 0.07), (0.3, 0.05, 0.03), (0.1, 0.3, 0.03)):
+        z = _mean_shift_draws(p, p, sigma)
+        assert abs(z.mean()) < 0.5 and 0.7 < z.std() < 1.3, (p, sigma, z.mean(), z.std())
+        assert np.mean(z > MEAN_SHIFT_Z) <= most, (p, sigma, np.mean(z > MEAN_SHIFT_Z))
+    assert np.mean(_mean_shift_draws(0.0, 0.3, 0.05, seeds=range(20)) > MEAN_SHIFT_Z) == 1.0
+
+
+def _steps(n, hold, rng):
+    change = rng.random(n) < 1.0 / hold
+    change[0] = True
+    return rng.normal(0.0, 1.0, int(change.sum()))[np.cumsum(change) - 1]
+
+
+SECOND = LtiPlant((1.5,), (1.0, 0.5, 1.5))
+
+
+def _unmodelled(kind, seed=0, n=1200):
+    """Open-loop data with physics outside the nominal model and no losses; noise half the effect's RMS."""
+    rng = np.random.default_rng([seed, 11])
+    if kind == "extra_pole":  # a series pole, T = 0.25 s (in the vocabulary as an actuator lag)
+        nominal, h, T = SECOND, 0.33, 0.25
+        u = _steps(n, 4, rng)
+        true = LtiPlant((1.5 / T,), tuple(np.polymul([1.0, 1.0 / T], SECOND.den)))
+        y = simulate(true, h, u).y
+    elif kind == "cubic_stiffness":
+        nominal, h = SECOND, 0.33
+        u = 1.5 * _steps(n, 4, rng)
+        y_lin = simulate(nominal, h, u).y
+        y = simulate(nominal, h, u, [StateNonlinearity(0.6 * np.std(u) / (2 * np.std(y_lin)) ** 3)]).y
+    else:  # Coulomb friction of a quarter of the input's spread on the motor
+        nominal, h = MOTOR, H
+        u = _steps(n, 5, rng)
+        y = simulate(nominal, h, u, [CoulombFriction(0.25 * np.std(u))]).y
+    contribution = np.sqrt(np.mean((y - simulate(nominal, h, u).y) ** 2))
+    y = y + 0.5 * contribution * rng.normal(size=n)
+    return dataset_from_arrays(h * np.arange(n), u, y, None, source=kind), NominalModel(nominal)
+
+
+@pytest.mark.parametrize("kind, rivals", [
+    ("extra_pole", ("actuator_lag", "dead_time", "variable_delay")),
+    ("cubic_stiffness", ("state_nonlinearity", "gain_mismatch", "saturation")),
+    ("coulomb_friction", ("coulomb_friction", "dead_zone", "gain_mismatch")),
+])
+def test_packet_loss_does_not_win_on_unmodelled_dynamics(kind, rivals):
+    """Issue 11: judged by its held-out likelihood, a loss model may not absorb dynamics it does not model.
+    The rivals are the candidates that describe (or, for the gain, approximate) the true physics; the whole
+    vocabulary takes minutes per case here (measured with it: actuator_lag 463 over dead_time 437 over
+    packet_loss 201 on the extra pole, docs/diagnosis.md)."""
+    data, model = _unmodelled(kind)
+    d = diagnose(data, model, candidates=("packet_loss",) + rivals)
+    assert d.mismatch and d.effect != "packet_loss", [(c.effect, c.score, c.note) for c in d.candidates]
+    if kind != "extra_pole":
+        # holding commands at random cannot bend the mean output the way a spring or friction does: the
+        # held-out mean-shift check rules the loss model out on its own, so alone it says none
+        alone = diagnose(data, model, candidates=("packet_loss",))
+        assert alone.effect == "none", [(c.effect, c.score, c.note) for c in alone.candidates]
+        assert "contradicts the loss model" in alone.candidates[0].note
+
+
+def test_doctests():
+    """expected_applied, mean_shift_z and contiguous (blocks that tile the record run as one, a gap does not)."""
+    assert doctest.testmod(packet_loss_hooks).failed == 0

@@ -29,7 +29,7 @@ from jitterloop.analysis.diagnose.simulation import Segment, join, predict
 
 __all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml",
            "refit_loss_rate", "expected_applied", "expected_segment", "HeldOutEvidence", "held_out_evidence",
-           "mean_shift_z", "MEAN_SHIFT_Z"]
+           "mean_shift_z", "MEAN_SHIFT_Z", "contiguous"]
 
 
 def _pulse_response(seg: Segment, n: int) -> tuple[np.ndarray, int]:
@@ -336,6 +336,37 @@ def mean_shift_z(r, shift) -> float:
     return float(d @ (d - r) / (sigma * nd * widen))
 
 
+def contiguous(seg: Segment) -> Segment:
+    """``seg``'s blocks as one segment when they tile one stretch of the record (else ``seg`` as it is).
+
+    Why: the cross-validation gives every block its own initial state, so a
+    loss near a block's start is confounded with that state; once the
+    candidate is chosen, the blocks of a record of at most ``2 MAX_FIT``
+    samples are the whole record, and run as one (measured on the
+    generator's 12 packet-loss cases: median rate error 15 % refitted on the
+    whole record against 20 % on the blocks).
+
+    Examples
+    --------
+    >>> from jitterloop.plant.lti import LtiPlant
+    >>> from jitterloop.analysis.diagnose.simulation import join
+    >>> P = LtiPlant((1.0,), (1.0, 1.0))
+    >>> a, b, c = (Segment(P, 0.1, np.ones(2), np.zeros(2), t0=t) for t in (0.2, 0.0, 0.5))
+    >>> one = contiguous(join([a, b]))
+    >>> one.parts, one.t0, one.n
+    ((), 0.0, 4)
+    >>> len(contiguous(join([b, c])).parts)  # a gap: the blocks stay blocks
+    2
+    """
+    parts = sorted(seg.pieces, key=lambda s: s.t0)
+    if len(parts) < 2 or any(abs(nxt.t0 - (cur.t0 + cur.n * cur.h)) > 1e-6 * cur.h
+                             for cur, nxt in zip(parts, parts[1:])):
+        return seg
+    s0 = parts[0]
+    return Segment(s0.plant, s0.h, np.concatenate([s.u for s in parts]), np.concatenate([s.y for s in parts]),
+                   s0.input_delay, s0.t0, extra=s0.extra)
+
+
 def refit_loss_rate(fitted: Fitted, seg: Segment) -> Fitted:
     """The packet-loss candidate re-estimated by the same EM on ``seg`` (the whole record).
 
@@ -345,9 +376,10 @@ def refit_loss_rate(fitted: Fitted, seg: Segment) -> Fitted:
     from all the data. The estimation half of an open-loop record has only
     110-180 commands whose loss would change the applied input, and the rate
     scatters with their few losses; the whole record doubles them. EM starts
-    from the estimation-half ``(p, sigma^2)``.
+    from the estimation-half ``(p, sigma^2)``; blocks that tile one stretch
+    of the record run as one (:func:`contiguous`).
     """
-    return _fit_packet_loss(seg, p0=min(max(fitted.parameters["loss_rate"], 1e-3), 0.5),
+    return _fit_packet_loss(contiguous(seg), p0=min(max(fitted.parameters["loss_rate"], 1e-3), 0.5),
                             sigma2_0=fitted.extra.get("sigma2"))
 
 
