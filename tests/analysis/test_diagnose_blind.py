@@ -114,9 +114,9 @@ GRID = {
     # judged by the held-out marginal likelihood (issue 11): measured 6 of 6, median error 14 % against the
     # drawn rate (an open-loop record has few observable commands; the realised share scatters around it)
     "packet_loss": (5, 0.25),
-    # blocked cross-validation (issue 11): the first-order open-loop clean case gets a sensor offset at score 0.7
-    # (it improves both folds); measured 5 of 6, was 6 of 6 with the old half split (docs/diagnosis.md)
-    "none": (5, None),
+    # the first-order open-loop clean case (AR(1) noise) took a sensor offset at score 0.7 under the blocked
+    # cross-validation until an offset had to stand out from the noise's slow wander (t 2.4 there)
+    "none": (6, None),
 }
 
 

@@ -63,7 +63,11 @@ class LossPosterior:
     applied : ndarray
         The expected applied input ``u + E[e]``.
     sigma2 : float
-        Noise variance re-estimated with the posterior (variational M-step).
+        Noise variance re-estimated with the posterior (variational M-step;
+        the innovation variance when the noise was whitened).
+    rho : float
+        Lag-1 autocorrelation of the residual left by the posterior mean
+        (before any whitening): the colour of the noise as the loss model sees it.
     """
 
     q: np.ndarray
@@ -71,6 +75,7 @@ class LossPosterior:
     log_lr: np.ndarray
     applied: np.ndarray
     sigma2: float
+    rho: float = 0.0
 
     @property
     def observable(self) -> np.ndarray:
@@ -122,7 +127,13 @@ def _loss_sweep(u, g, d, r, m, q, prior_logit, sigma2) -> tuple[np.ndarray, np.n
 _ANNEAL = (16.0, 8.0, 4.0, 2.0, 1.0, 1.0)
 
 
-def loss_posteriors(seg: Segment, p: float, sigma2: float, sweeps: int = 6) -> LossPosterior:
+def _lag1(r) -> float:
+    r = np.asarray(r, float) - np.mean(r)
+    v = float(r @ r)
+    return float(r[1:] @ r[:-1] / v) if v > 0 and r.size > 2 else 0.0
+
+
+def loss_posteriors(seg: Segment, p: float, sigma2: float, sweeps: int = 6, ar: float = 0.0) -> LossPosterior:
     """Mean-field posterior of which commands were lost, at loss rate ``p``.
 
     Why mean-field: the exact posterior over ``2^n`` loss patterns is out of
@@ -142,19 +153,29 @@ def loss_posteriors(seg: Segment, p: float, sigma2: float, sweeps: int = 6) -> L
     sweeps : int
         Forward sweeps from ``q = 0``, the first at ``16 sigma^2`` then
         halving to ``sigma^2`` (:data:`_ANNEAL`).
+    ar : float
+        AR(1) pole of the measurement noise (0: white). The residual and the
+        loss pulses are whitened by ``1 - ar q^-1`` (linear, so a loss still
+        leaves a known, now whitened, pulse) and ``sigma2`` is the
+        innovation variance.
 
     Blocks of a record (:func:`..simulation.join`) are decoded block by
     block and their posteriors put end to end (the noise variance is the
     sample-weighted mean).
     """
     if seg.parts:
-        posts = [loss_posteriors(part, p, sigma2, sweeps) for part in seg.parts]
+        posts = [loss_posteriors(part, p, sigma2, sweeps, ar) for part in seg.parts]
         w = np.array([part.n for part in seg.parts], float)
         return LossPosterior(*(np.concatenate([getattr(q, f) for q in posts]) for f in ("q", "delta", "log_lr", "applied")),
-                             float(np.sum(w * [q.sigma2 for q in posts]) / w.sum()))
+                             float(np.sum(w * [q.sigma2 for q in posts]) / w.sum()),
+                             float(np.sum(w * [q.rho for q in posts]) / w.sum()))
     g, d = _pulse_response(seg, min(seg.n, 4000))
+    r0 = seg.y - predict(seg)
+    if ar:
+        g = lfilter([1.0, -ar], [1.0], np.concatenate([g, [0.0]]))
+        r0 = lfilter([1.0, -ar], [1.0], r0)
     n, L = seg.n, g.size
-    r = np.concatenate([seg.y - predict(seg), np.zeros(L + d + 2)])
+    r = np.concatenate([r0, np.zeros(L + d + 2)])
     m = np.zeros(n)
     q = np.zeros(n)
     prior_logit = float(np.log(p / (1.0 - p)))
@@ -163,7 +184,8 @@ def loss_posteriors(seg: Segment, p: float, sigma2: float, sweeps: int = 6) -> L
         delta, log_lr = _loss_sweep(seg.u, g, d, r, m, q, prior_logit, temperature * sigma2)
     # variational M-step for the noise: E||y - yhat||^2 = ||r||^2 + sum Var(e_k) ||g||^2
     s2 = float((r[:n] @ r[:n] + np.sum(q * (1.0 - q) * delta * delta) * (g @ g)) / n)
-    return LossPosterior(q, delta, log_lr, seg.u + m, max(s2, 1e-12 * float(np.var(seg.y)) + 1e-300))
+    left = lfilter([1.0], [1.0, -ar], r[:n]) if ar else r[:n]
+    return LossPosterior(q, delta, log_lr, seg.u + m, max(s2, 1e-12 * float(np.var(seg.y)) + 1e-300), _lag1(left))
 
 
 def loss_rate_ml(log_lr, observable, lo: float = 1e-4, hi: float = 0.9) -> float:
@@ -187,13 +209,21 @@ def loss_rate_ml(log_lr, observable, lo: float = 1e-4, hi: float = 0.9) -> float
     return float(res.x)
 
 
-def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2_0: float | None = None) -> Fitted:
+def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2_0: float | None = None,
+                     colour: bool = False) -> Fitted:
     """Loss rate by EM: posteriors at the current ``(p, sigma^2)``, then their maximum likelihood.
 
     ``sigma^2`` starts from ``sigma2_0``, by default from the first
     differences of the nominal residual (insensitive to the slow part of any
     mismatch), ``p`` from ``p0`` (5 %; :func:`refit_loss_rate` starts from the
-    estimation-half fit).
+    estimation-half fit). With ``colour`` the noise's AR(1) pole is
+    re-estimated in the same loop from what the posterior leaves unexplained
+    (``extra["ar"]``; ``sigma2`` is then the noise's marginal variance).
+    The reported rate comes from the white-noise loop: in a coloured-noise
+    loop, losses the posterior misses leave a correlated residual that the
+    colour then absorbs (measured: 0.076 against 0.097 realised at 10 %,
+    every command observable), while the white loop meets the realised share
+    to 20 % (``tests/analysis/test_diagnose_packet_loss.py``).
     """
     if sigma2_0 is None:
         r0 = seg.y - predict(seg)
@@ -202,17 +232,21 @@ def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2
         sigma2 = float(sigma2_0)
     p = float(p0)
     post = None
+    ar = 0.0
     for _ in range(iterations):
-        post = loss_posteriors(seg, p, sigma2)
+        post = loss_posteriors(seg, p, sigma2 * (1.0 - ar * ar), ar=ar)
         p_new = loss_rate_ml(post.log_lr, post.observable)
-        sigma2 = post.sigma2
-        converged = abs(p_new - p) <= 1e-4 * max(p, 1e-3)
-        p = p_new
+        # the noise model (variance and AR(1) colour) re-estimated from what the posterior leaves unexplained
+        ar_new = float(np.clip(post.rho, 0.0, 0.98)) if colour else 0.0
+        sigma2 = post.sigma2 / (1.0 - ar * ar)
+        converged = abs(p_new - p) <= 1e-4 * max(p, 1e-3) and abs(ar_new - ar) <= 1e-3
+        p, ar = p_new, ar_new
         if converged:
             break
     lost = post.q > 0.5
+    # the noise colour the losses leave unexplained: the held-out evidence whitens with it
     return Fitted("packet_loss", {"loss_rate": p}, (PacketLoss(p),), 1,
-                  {"sigma2": sigma2, "lost": int(lost.sum())})
+                  {"sigma2": sigma2, "lost": int(lost.sum()), "ar": ar})
 
 
 def expected_applied(u, p: float) -> np.ndarray:
@@ -246,19 +280,23 @@ class HeldOutEvidence:
     Attributes
     ----------
     sse0 : float
-        Nominal sum of squares on the block(s) (initial state fitted per block).
+        Nominal sum of squares on the block(s) (initial state fitted per block;
+        of the whitened residual when the noise model is coloured).
     expected_sse : float
         ``E_q ||y - yhat||^2`` under the loss posterior ``q``.
     kl : float
         ``sum_k KL(q_k || p)`` over the observable commands (nats).
     n : int
         Samples.
+    raw_sse0 : float, optional
+        The nominal sum of squares before whitening (``sse0`` when white).
     """
 
     sse0: float
     expected_sse: float
     kl: float
     n: int
+    raw_sse0: float | None = None
 
     @property
     def log_ratio(self) -> float:
@@ -267,11 +305,12 @@ class HeldOutEvidence:
 
     @property
     def sse_equivalent(self) -> float:
-        """The sum of squares a Gaussian predictor would need for the same held-out likelihood."""
-        return self.expected_sse * float(np.exp(2.0 * self.kl / self.n))
+        """The (unwhitened) sum of squares a Gaussian predictor would need for the same held-out likelihood ratio."""
+        raw = self.sse0 if self.raw_sse0 is None else self.raw_sse0
+        return raw * float(np.exp(-2.0 * self.log_ratio / self.n))
 
 
-def held_out_evidence(seg: Segment, p: float, sigma2: float) -> HeldOutEvidence:
+def held_out_evidence(seg: Segment, p: float, sigma2: float, ar: float = 0.0) -> HeldOutEvidence:
     """Variational lower bound of the loss model's marginal likelihood on data it was not fitted on.
 
     Why this is an honest held-out judgement: the rate ``p`` (and the noise
@@ -288,14 +327,24 @@ def held_out_evidence(seg: Segment, p: float, sigma2: float) -> HeldOutEvidence:
     follow from ``score = n_eff ln(SSE0 / SSE)``, twice a Gaussian log
     likelihood ratio scaled by ``n_eff / n``, through
     :attr:`HeldOutEvidence.sse_equivalent`.
+
+    ``ar`` (fitted on the other data with the rate, :func:`_fit_packet_loss`):
+    the AR(1) pole of the noise the losses leave unexplained; both the loss
+    model and the nominal one are then judged under that noise model
+    (whitened residuals, innovation variance ``sigma2 (1 - ar^2)``), so a
+    slow wander of coloured noise is not taken for the pulses of losses
+    (a white-noise likelihood would, and did, on a clean case with AR(1)
+    noise).
     """
-    post = loss_posteriors(seg, p, sigma2)
-    sse0 = float(np.sum((seg.y - predict(seg)) ** 2))
+    post = loss_posteriors(seg, p, sigma2 * (1.0 - ar * ar), ar=ar)
+    raw = [part.y - predict(part) for part in seg.pieces]
+    white = [lfilter([1.0, -ar], [1.0], r) for r in raw] if ar else raw
+    sse0 = float(sum(r @ r for r in white))
     obs = post.observable
     q = np.clip(post.q[obs], 1e-15, 1.0 - 1e-15)
     kl = float(np.sum(q * np.log(q / p) + (1.0 - q) * np.log((1.0 - q) / (1.0 - p))))
     # the posterior's variational noise estimate is E_q SSE / n (block-weighted for joined blocks)
-    return HeldOutEvidence(sse0, post.sigma2 * seg.n, max(kl, 0.0), seg.n)
+    return HeldOutEvidence(sse0, post.sigma2 * seg.n, max(kl, 0.0), seg.n, float(sum(r @ r for r in raw)))
 
 
 #: One-sided 99 % level of :func:`mean_shift_z` beyond which the held-out data falsify the loss model.
@@ -390,7 +439,13 @@ class PacketLossHooks(DiagnosisEffect):
     what = "lost actuation messages (the actuator holds its last value)"
 
     def fit(self, seg):
-        return _fit_packet_loss(seg)
+        f = _fit_packet_loss(seg)
+        # the model judged on held-out data: losses and AR(1) noise, fitted together on this data (a white
+        # noise likelihood takes the slow wander of coloured noise for loss pulses: a clean case with AR(1)
+        # noise was answered packet_loss at score 10.9)
+        c = _fit_packet_loss(seg, p0=max(f.parameters["loss_rate"], 1e-3), sigma2_0=f.extra["sigma2"], colour=True)
+        return Fitted(f.effect, f.parameters, f.effects, f.n_params,
+                      dict(f.extra, judge=(c.parameters["loss_rate"], c.extra["sigma2"], c.extra["ar"])))
 
     def predict(self, fitted, seg):
         # no peeking: on data it is judged on, the candidate may not decode which commands were lost from
@@ -399,7 +454,8 @@ class PacketLossHooks(DiagnosisEffect):
         # what the score credits is the held-out marginal likelihood with the losses integrated out at that
         # rate (held_out_evidence: nothing fitted on the judged block)
         p = fitted.parameters["loss_rate"]
-        ev = held_out_evidence(seg, p, fitted.extra["sigma2"])
+        pj, s2j, arj = fitted.extra.get("judge", (p, fitted.extra["sigma2"], 0.0))
+        ev = held_out_evidence(seg, pj, s2j, arj)
         y_mean = predict(expected_segment(seg, p))
         y0 = predict(seg)
         return y_mean, {"held_out_sse": ev.sse_equivalent, "evidence": ev,
