@@ -16,6 +16,7 @@ import numpy as np
 from jitterloop.plant.effects import InputOffset, sampled_response
 
 from jitterloop.analysis.diagnose.effects.base import Ranges, DiagnosisEffect, Fitted, forced_and_free, register
+from jitterloop.analysis.diagnose.effects.offset_check import OffsetCheck, coefficient_t
 
 __all__ = ["InputOffsetHooks"]
 
@@ -30,7 +31,7 @@ def unit_input_response(seg) -> np.ndarray:
     return np.concatenate(out)
 
 
-class InputOffsetHooks(DiagnosisEffect):
+class InputOffsetHooks(OffsetCheck, DiagnosisEffect):
     """A constant force or torque at the plant input."""
 
     name = "input_offset"
@@ -41,7 +42,8 @@ class InputOffsetHooks(DiagnosisEffect):
         M = np.column_stack([unit_input_response(seg), O])
         coef, *_ = np.linalg.lstsq(M, seg.y - y_forced, rcond=None)
         c = float(coef[0])
-        return Fitted(self.name, {"offset": c}, (InputOffset(c),), 1)
+        # the offset must stand out from the noise's slow wander (OffsetCheck, .offset_check)
+        return Fitted(self.name, {"offset": c}, (InputOffset(c),), 1, {"t": coefficient_t(M, seg.y - y_forced - M @ coef, c)})
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"offset": sign * 0.8 * su * m}
