@@ -4,11 +4,15 @@ Which commands were lost is latent; EM alternates a mean-field posterior of
 every command's loss (:func:`loss_posteriors`, the pulse each loss leaves in
 the next outputs against white noise) with the rate that maximises the
 marginal likelihood of that evidence (:func:`loss_rate_ml`), counting only
-commands whose loss would change the applied input; the prediction on other
-data is the expected applied input under the fitted rate
-(:func:`expected_applied`): no candidate infers its latent inputs from the
-outputs it is judged on. Once chosen its rate is re-estimated on all the
-judged blocks (:func:`refit_loss_rate`).
+commands whose loss would change the applied input. On data it is judged
+on, nothing is decoded or fitted (issue 11: no candidate infers its latent
+inputs from the outputs it is judged on): the score credits the held-out
+marginal likelihood with the losses integrated out at the rate (and AR(1)
+noise) fitted on the other fold (:func:`held_out_evidence`), a check of the
+mean output shift that rate predicts rules the model out where the data
+contradict it (:func:`mean_shift_z`), and the prediction is the expected
+applied input (:func:`expected_applied`). Once chosen its rate is
+re-estimated on all the judged blocks (:func:`refit_loss_rate`).
 """
 
 from __future__ import annotations
