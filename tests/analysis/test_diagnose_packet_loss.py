@@ -29,7 +29,9 @@ from jitterloop.analysis.diagnose.effects.packet_loss import (
     held_out_evidence,
     mean_shift_z,
 )
-from jitterloop.analysis.diagnose.simulation import Segment, predict
+from jitterloop.analysis.diagnose.core import block_spans
+from jitterloop.analysis.diagnose.effects import registered
+from jitterloop.analysis.diagnose.simulation import Segment, join, predict
 from jitterloop.plant.effects import CoulombFriction, PacketLoss, StateNonlinearity, hold_lost, sampled_response, simulate
 from jitterloop.plant.lti import LtiPlant
 
@@ -275,11 +277,16 @@ def test_packet_loss_does_not_win_on_unmodelled_dynamics(kind, rivals):
     d = diagnose(data, model, candidates=("packet_loss",) + rivals)
     assert d.mismatch and d.effect != "packet_loss", [(c.effect, c.score, c.note) for c in d.candidates]
     if kind != "extra_pole":
-        # holding commands at random cannot bend the mean output the way a spring or friction does: the
-        # held-out mean-shift check rules the loss model out on its own, so alone it says none
+        # alone it says none: under the AR(1) noise fitted with the losses its held-out evidence stays below the
+        # 5 % floor (measured score 0.2 and -3.7), and holding commands at random cannot bend the mean output
+        # the way a spring or friction does, so the held-out mean-shift check rules it out as well
         alone = diagnose(data, model, candidates=("packet_loss",))
         assert alone.effect == "none", [(c.effect, c.score, c.note) for c in alone.candidates]
-        assert "contradicts the loss model" in alone.candidates[0].note
+        blocks = [Segment(model.plant, data.h, data.u[a:b], data.y[a:b], model.input_delay, float(data.t[a]))
+                  for a, b in block_spans(len(data))]
+        folds = [join(blocks[i::2]) for i in range(2)]
+        facts = [predict_candidate(fit_candidate("packet_loss", folds[1 - i]), folds[i])[1] for i in range(2)]
+        assert "contradicts the loss model" in registered("packet_loss").held_out_check(facts), facts
 
 
 def test_doctests():
