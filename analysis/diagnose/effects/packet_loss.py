@@ -504,7 +504,9 @@ class PacketLossHooks(DiagnosisEffect):
 
     def remark(self, params, evidence):
         return (" The rate is re-estimated on the whole judged record after selection; on held-out blocks the "
-                "model predicts with the expected applied input (no losses decoded from the outputs it is judged on).")
+                "model was judged by its likelihood with the losses integrated out at the rate fitted on the other "
+                "blocks (no losses decoded from the outputs it is judged on) and predicts with the expected applied "
+                "input.")
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"loss_rate": 0.04 + 0.3 * m}
