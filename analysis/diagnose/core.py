@@ -29,9 +29,10 @@ from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
 from jitterloop.plant.effects import DeadTime, EffectError, VOCABULARY
 
 from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, predict_candidate
+from jitterloop.analysis.diagnose.compose import Context, Judged, forward_select, name_of, namespaced, refit_all
 from jitterloop.analysis.diagnose.effects import EvidenceContext, Ranges, registered
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel
-from jitterloop.analysis.diagnose.explain import explain
+from jitterloop.analysis.diagnose.explain import explain, explain_composition
 from jitterloop.analysis.diagnose.located import located_for
 from jitterloop.analysis.diagnose.missing import frols, input_side_regressors
 from jitterloop.analysis.diagnose.residual import (
@@ -144,7 +145,9 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     h = data.h
     # 1. nominal free run and residual analysis on the whole record
     full = _segment(model, data, 0, n)
-    y_nom = predict(full)
+    # refine: a model file's own force effect (an exported friction) needs its x0 from the hybrid simulation,
+    # exactly as a candidate with that effect gets it (a no-op for a linear model)
+    y_nom = predict_state(full, refine=True)[0]
     res = data.y - y_nom
     a_nom, d_nom = _denominator(model, h)
     e = innovations(res, a_nom)
@@ -160,7 +163,7 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     folds = [join(blocks[i::2]) for i in range(2)]
     judged = join([folds[0], folds[1]] if len(blocks) > 1 else blocks)
     y_judged = np.concatenate([f.y for f in folds])
-    y0_folds = [predict(f) for f in folds]
+    y0_folds = [predict_state(f, refine=True)[0] for f in folds]
     fold_sse0 = [_sse(f.y - y) for f, y in zip(folds, y0_folds)]
     y0_val = np.concatenate(y0_folds)
     r0_val = y_judged - y0_val
@@ -204,7 +207,8 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
             if worse:
                 note = "improves one fold of the cross-validation and worsens the other"
         fitted[name] = (fits[0], yv)
-        results.append([name, fits[0], fit_percent(y_judged, yv), sc, eligible, note])
+        results.append([name, fits[0], fit_percent(y_judged, yv), sc, eligible, note, fits, sse,
+                        [_sse(f.y - p) for f, p in zip(folds, parts)]])
     # evidence for telling a variable delay from a constant one, from the first fitted delay candidate
     delayed = [fitted[r[0]][0] for r in results if registered(r[0]).delay_evidence]
     if delayed:
@@ -224,6 +228,7 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     ranges = Ranges.of(data.u, data.y, h)
     rows = []
     implausible = []
+    singles = {}
     for r in results:
         hooks = registered(r[0])
         ok, why = hooks.evidence(r[1], ctx)
@@ -240,8 +245,24 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         if r[4] and not r[5] and np.isfinite(s) and s > 0:
             s = s + hooks.bonus(ctx)
         rows.append(CandidateResult(r[0], dict(r[1].parameters), r[2], s, r[4], r[5]))
+        singles[r[0]] = Judged((r[0],), [[f] for f in r[6]], r[8], r[7], r[2], s, r[4], r[5],
+                               steps=[(r[0], r[2], s)])
     cands = rank(rows)
     best = next((c for c in cands if c.eligible and c.score > 0 and not c.note), None)
+    chosen = None
+    if best is not None and len(blocks) > 1:
+        # compositions (issue 11 item 1): forward selection from the best single effect, judged like it
+        cctx = Context(folds, y_judged, fold_sse0, sse0, n_eff, ctx, ranges,
+                       {n: [m[0] for m in j.fits] for n, j in singles.items()}, singles)
+        addable = [c.effect for c in cands if c.eligible and np.isfinite(c.score)]
+        chosen, tried = forward_select(best.effect, addable, cctx)
+        rows += [CandidateResult(name_of(j.names), namespaced(j.members), j.fit, j.score, j.eligible, j.note)
+                 for j in tried]
+        cands = rank(rows)
+        if len(chosen.names) > 1:
+            best = next(c for c in cands if c.effect == name_of(chosen.names))
+        else:
+            best = next(c for c in cands if c.effect == chosen.names[0])
     if best is not None:
         cands = [best] + [c for c in cands if c is not best]  # the chosen candidate ranks first
     evidence_kwargs = dict(windows=tuple(windows), correlations=corr, resid=rtest, hetero_p=hetero_p,
@@ -257,6 +278,9 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
         return Diagnosis(False, "none", {}, text, tuple(located), fit_before, fit_before, tuple(cands), ev,
                          tuple(full.base_effects()), data.t, data.u, data.y, y_nom, y_nom, spans[0][1],
                          x0=tuple(float(v) for v in x0), unexplained=unexplained)
+    if chosen is not None and len(chosen.names) > 1:
+        return _composition(chosen, model, data, full, first, judged, located, fit_before, evidence_kwargs,
+                            tuple(cands), y_nom, spans, implausible)
     f, yv = fitted[best.effect]
     # selected on held-out blocks; the parameters are then re-estimated on all the judged blocks (select on
     # held-out data, then refit on all of it); fit_after stays the cross-validated held-out fit
@@ -273,4 +297,27 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     acts = located_for([registered(best.effect)], f, full, data.t, res)
     return Diagnosis(True, best.effect, params, text, tuple(located if acts is None else acts), fit_before, best.fit,
                      tuple(cands), ev, tuple(full.base_effects()) + tuple(f.effects), data.t, data.u, data.y,
-                     y_nom, y_aug, spans[0][1], x0=tuple(float(v) for v in x0), unexplained=unexplained)
+                     y_nom, y_aug, spans[0][1], x0=tuple(float(v) for v in x0), unexplained=unexplained,
+                     chosen=((best.effect, params),))
+
+
+def _composition(chosen, model, data, full, first, judged, located, fit_before, evidence_kwargs, cands, y_nom,
+                 spans, implausible) -> Diagnosis:
+    """The answer for a composition: members re-estimated on all judged blocks, ordered by contribution."""
+    members = refit_all(chosen.members, judged)  # selected on held-out data, then refit on all of it
+    effects = tuple(e for m in members for e in m.effects)  # simulation order: the selection order
+    y_aug = predict_state(full, effects, refine=True)[0]
+    x0 = predict_state(first, effects, refine=True)[1]
+    ev = Evidence(resid_after=resid_test(data.y - y_aug, data.u), **evidence_kwargs)
+    unexplained = _unexplained(model, data, full, y_aug, ev.resid_after)
+    order = sorted(range(len(members)), key=lambda i: -chosen.contributions.get(members[i].effect, 0.0))
+    ranked = tuple((members[i].effect, dict(members[i].parameters)) for i in order)
+    text = explain_composition(ranked, chosen, fit_before, ev, located, data.h, implausible=implausible,
+                               unexplained=unexplained)
+    top, params = ranked[0]
+    # located: where the intermittent members act (all effects simulated together), else the energy windows
+    acts = located_for([registered(m.effect) for m in members], effects, full, data.t, data.y - y_nom)
+    located = located if acts is None else acts
+    return Diagnosis(True, top, params, text, tuple(located), fit_before, chosen.fit, cands, ev,
+                     tuple(full.base_effects()) + effects, data.t, data.u, data.y, y_nom, y_aug, spans[0][1],
+                     x0=tuple(float(v) for v in x0), unexplained=unexplained, chosen=ranked)

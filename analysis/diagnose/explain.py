@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from jitterloop.analysis.diagnose.effects import registered
 
-__all__ = ["explain"]
+__all__ = ["explain", "explain_composition"]
 
 _SIGNAL = {
     "u": "the input u",
@@ -44,15 +44,8 @@ def _still(unexplained, after: str) -> str:
     return text + "."
 
 
-def explain(effect, params, fit_before, fit_after, evidence, located, h, best_rejected=None, implausible=(),
-            unexplained=None) -> str:
-    """The ``explanation`` string of ``OUT.json``.
-
-    ``implausible`` lists ``(effect, reason)`` of candidates that scored but
-    whose parameters no physical system has; they are named as rejected.
-    ``unexplained`` (the ``OUT.json`` object) says what the model's residual
-    still fails and which missing term would explain most of it.
-    """
+def _evidence_words(evidence, located) -> tuple[str, str, str]:
+    """The nominal residual's tests, the signal it follows most, and where its energy lies, in words."""
     r = evidence.resid
     test = (
         f"the nominal residual is {'white' if r.white else 'not white'} ({r.acf_outside} of 25 autocorrelation lags "
@@ -66,6 +59,20 @@ def explain(effect, params, fit_before, fit_after, evidence, located, h, best_re
     if located:
         w = located[0]
         where = f"; {100 * w.share:.0f} % of its energy lies in t = {w.t_start:.4g}..{w.t_end:.4g} s"
+    return test, follows, where
+
+
+def explain(effect, params, fit_before, fit_after, evidence, located, h, best_rejected=None, implausible=(),
+            unexplained=None) -> str:
+    """The ``explanation`` string of ``OUT.json``.
+
+    ``implausible`` lists ``(effect, reason)`` of candidates that scored but
+    whose parameters no physical system has; they are named as rejected.
+    ``unexplained`` (the ``OUT.json`` object) says what the model's residual
+    still fails and which missing term would explain most of it.
+    """
+    r = evidence.resid
+    test, follows, where = _evidence_words(evidence, located)
     if effect == "none":
         extra = ""
         if best_rejected is not None:
@@ -87,6 +94,41 @@ def explain(effect, params, fit_before, fit_after, evidence, located, h, best_re
             f"Evidence: {test}; {follows}{where}. Adding it raises the held-out fit from {fit_before:.1f} % "
             f"to {fit_after:.1f} %.")
     text += hooks.remark(params, evidence)
+    text += _rejected(implausible)
+    text += _still(unexplained, "augmented model")
+    return text
+
+
+def explain_composition(ranked, chosen, fit_before, evidence, located, h, implausible=(), unexplained=None) -> str:
+    """The ``explanation`` of a composition (:mod:`jitterloop.analysis.diagnose.compose`).
+
+    Names every effect with its size (largest contributor first), the
+    held-out fit step by step along the forward selection, and what each
+    member contributes (the score lost when it is dropped and the rest
+    re-fitted).
+
+    Parameters
+    ----------
+    ranked : sequence of (str, dict)
+        The members and their parameters, by contribution.
+    chosen : compose.Judged
+        The composition as judged (``fit``, ``steps``, ``contributions``).
+    """
+    test, follows, where = _evidence_words(evidence, located)
+    names = [n for n, _ in ranked]
+    parts = [f"{registered(n).what or n} ({registered(n).size(p, h)})" for n, p in ranked]
+    text = (f"The nominal model leaves out {len(ranked)} effects at once: {'; and '.join(parts)}. "
+            f"Evidence: {test}; {follows}{where}. ")
+    steps = chosen.steps
+    walk = f"{steps[0][0]} alone raises the held-out fit from {fit_before:.1f} % to {steps[0][1]:.1f} %"
+    walk += "".join(f", adding {n} raises it to {f:.1f} %" for n, f, _ in steps[1:])
+    text += f"Step by step on held-out data: {walk}."
+    lost = [f"{n} {chosen.contributions[n]:.1f}" for n in names if n in chosen.contributions]
+    if lost:
+        text += (f" Each still earns its place: dropping it and re-fitting the rest loses held-out score "
+                 f"(n_eff ln(SSE0/SSE) - k ln n_eff) of {', '.join(lost)}.")
+    for n, p in ranked:
+        text += registered(n).remark(p, evidence)
     text += _rejected(implausible)
     text += _still(unexplained, "augmented model")
     return text

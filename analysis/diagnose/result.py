@@ -8,13 +8,22 @@
      "candidates": [{"effect": str, "parameters": {...}, "fit": %, "score": float}, ...],
      "x0": [state at the first sample, ...],
      "unexplained": {} or {"white", "independent", "acf_outside", "xcf_outside",
-                          "terms": [{"term": str, "err": share}, ...]}}
+                          "terms": [{"term": str, "err": share}, ...]},
+     "effects": [{"effect": str, "parameters": {name: value}}, ...]}
 
 ``x0`` and ``unexplained`` are new (issue 11): the chosen model's initial
 state, in the convention of
 :func:`jitterloop.analysis.diagnose.simulation.predict_state`; and, when the
 chosen model's residual still fails a ``resid`` test, the tests and the
 strongest missing terms (:mod:`jitterloop.analysis.diagnose.missing`).
+
+``effects`` is new too: every effect of the chosen model (one, or a
+composition of up to three, :mod:`jitterloop.analysis.diagnose.compose`),
+ordered by contribution (the held-out score lost when it is dropped and the
+rest re-fitted); ``effect`` / ``parameters`` are its first entry, the
+largest contributor; ``[]`` for ``none``. A composition's row in
+``candidates`` is named ``"a+b"`` (members in selection order) with the
+members' parameters namespaced, ``{"a.param": value, "b.param": value}``.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from jitterloop.analysis.diagnose.residual import ResidTest
 __all__ = ["CandidateResult", "Evidence", "Diagnosis", "JSON_KEYS"]
 
 JSON_KEYS = ("mismatch", "effect", "parameters", "explanation", "located", "fit_before", "fit_after", "candidates",
-             "x0", "unexplained")
+             "x0", "unexplained", "effects")
 
 
 def _num(v: float) -> float | None:
@@ -110,7 +119,9 @@ class Diagnosis:
     Attributes mirror ``OUT.json`` (see :data:`JSON_KEYS`), plus the series
     for plots and the evidence. ``effects`` is the augmented model's effect
     list (with the nominal input delay), ready for
-    :func:`jitterloop.plant.effects.simulate`.
+    :func:`jitterloop.plant.effects.simulate`. ``chosen`` holds the
+    ``(effect, parameters)`` of the chosen model's effects by contribution
+    (``OUT.json``'s ``"effects"``).
     """
 
     mismatch: bool
@@ -131,6 +142,7 @@ class Diagnosis:
     val_start: int = 0
     x0: tuple = ()
     unexplained: dict = field(default_factory=dict)
+    chosen: tuple = ()
 
     def to_dict(self) -> dict:
         """The ``OUT.json`` object."""
@@ -145,6 +157,8 @@ class Diagnosis:
             "candidates": [c.to_dict() for c in self.candidates],
             "x0": [_num(v) for v in self.x0],
             "unexplained": self.unexplained,
+            "effects": [{"effect": name, "parameters": {k: _num(v) for k, v in params.items()}}
+                        for name, params in self.chosen],
         }
 
     def to_json(self, indent: int | None = 2) -> str:
