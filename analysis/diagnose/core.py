@@ -256,8 +256,13 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
                        {n: [m[0] for m in j.fits] for n, j in singles.items()}, singles)
         addable = [c.effect for c in cands if c.eligible and np.isfinite(c.score)]
         chosen, tried = forward_select(best.effect, addable, cctx)
-        rows += [CandidateResult(name_of(j.names), namespaced(j.members), j.fit, j.score, j.eligible, j.note)
-                 for j in tried]
+        for j in tried:
+            ok, note = j.eligible, j.note
+            if j is not chosen and ok and j.score >= chosen.score:
+                # scored higher only through a member that fails the step rules: ranked after the findings
+                ok, note = False, (f"not kept: a member does not pay its way (each must remove {100 * MIN_GAIN:.0f} % "
+                                   "of the nominal residual energy and improve both folds)")
+            rows.append(CandidateResult(name_of(j.names), namespaced(j.members), j.fit, j.score, ok, note))
         cands = rank(rows)
         if len(chosen.names) > 1:
             best = next(c for c in cands if c.effect == name_of(chosen.names))

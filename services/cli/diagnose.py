@@ -4,7 +4,7 @@
 replays the recorded input through the nominal model, locates and names the
 mismatch and writes the ``OUT.json`` contract of :mod:`jitterloop.analysis.diagnose.result`.
 ``--export-model OUT.toml`` also writes the augmented model (nominal plus
-the chosen effects and ``x0``) in the format ``--model`` reads; ``--replay``
+every chosen effect, all members of a composition, and ``x0``) in the format ``--model`` reads; ``--replay``
 prints the fit of a model file on the data without diagnosing (a standalone
 ``jitterloop replay`` command needs an entry in ``cli/main.py``'s ``COMMANDS``).
 ``make-cases DIR`` writes the seeded concealed-effect data sets.
@@ -82,7 +82,8 @@ def _cmd_diagnose(args) -> int:
         own = len(model.effects) + (model.input_delay > 0)
         args.export_model.write_text(model_toml(
             model, d.effects[own:], d.x0,
-            comment=f"exported by jitterloop diagnose from {args.data} and {args.model}: {d.effect}, "
+            comment=f"exported by jitterloop diagnose from {args.data} and {args.model}: "
+                    f"{' + '.join(name for name, _ in d.chosen) or d.effect}, "
                     f"held-out fit {d.fit_before:.2f} % -> {d.fit_after:.2f} %"))
     if args.plot is not None:
         from jitterloop.analysis.diagnose.plot import plot_diagnosis
