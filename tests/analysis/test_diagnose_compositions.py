@@ -71,6 +71,8 @@ COMPOSITIONS = [
     # asymmetric friction without viscous term is this very model (test above): left out of the candidates
     ([("coulomb_friction", {"fc": 0.3}), ("input_offset", {"offset": 0.25})], ("asymmetric_friction",)),
     ([("dead_zone", {"width": 0.3}), ("sensor_offset", {"offset": 0.3})], ()),
+    # a drive gain and friction: asymmetric friction's viscous term stands in for the gain, and wins alone
+    ([("gain_mismatch", {"gain_ratio": 1.3}), ("coulomb_friction", {"fc": 0.3})], ()),
 ]
 
 
