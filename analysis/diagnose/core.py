@@ -12,7 +12,11 @@ Steps (each in its own module):
    on one fold and judged on the other, both ways (:mod:`.select`), each
    block with its own fitted initial state for every model alike; no
    candidate decodes latent inputs from the block it is judged on;
-3. the best eligible candidate, or ``none``, explained in words
+3. compositions (:mod:`.compose`): forward selection of up to three
+   effects from the best single ones, every step judged on the same
+   held-out folds with the same score and rules, then a backward check
+   that each kept effect still earns its place;
+4. the best eligible candidate or composition, or ``none``, explained in words
    (:mod:`.explain`); ``fit_before`` and ``fit_after`` are both the
    cross-validated held-out fits over all judged blocks. The chosen
    candidate's parameters are then re-estimated on all judged blocks
