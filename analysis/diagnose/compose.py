@@ -195,7 +195,11 @@ def fit_member(name: str, seg: Segment, fixed, start: Fitted | None) -> Fitted |
     member whose own fit cannot run with them is polished from ``start``.
     """
     s = with_extra(seg, fixed)
-    trials = [f for f in (fit_candidate(name, s), start) if f is not None]
+    try:
+        own = fit_candidate(name, s)
+    except ValueError:
+        own = None  # a closed-form fit that assumes the nominal state (an actuator lag fixed adds one)
+    trials = [f for f in (own, start) if f is not None]
     if not trials:
         return None
     costs = [segment_sse(s, f.effects) for f in trials]
