@@ -23,6 +23,7 @@ from jitterloop.plant.effects import (
     DeadTime,
     EffectError,
     SensorOffset,
+    VariableDelay,
     apply_outputs,
     augmented_plant,
     free_response,
@@ -174,6 +175,28 @@ def predict(seg: Segment, effects=(), lost=None) -> np.ndarray:
     return predict_state(seg, effects, lost=lost)[0]
 
 
+def _expected_over_delay(seg: Segment, effects, random, lost, refine):
+    """The expected free run under a random delay: the delay-weighted average of constant-delay runs.
+
+    Exact in expectation for a linear model (the ``x0`` fit is linear in the
+    forced response, so averaging the runs averages their ``x0`` too); with a
+    nonlinear effect as well it is the average of the runs, an approximation.
+    """
+    if len(random) > 1:
+        raise EffectError("at most one variable_delay per model")
+    vd = random[0]
+    extra = tuple(e for e in seg.extra if e is not vd)
+    rest = [e for e in effects if e is not vd]
+    base = Segment(seg.plant, seg.h, seg.u, seg.y, seg.input_delay, seg.t0, extra=extra, _O=seg._O)
+    offset = seg.input_delay + sum(e.delay for e in list(extra) + rest if isinstance(e, DeadTime))
+    taus, weights = vd.quadrature(seg.h, offset)
+    y = x0 = 0.0
+    for tau, w in zip(taus, weights):
+        yi, xi = predict_state(base, rest + [DeadTime(float(tau))], lost=lost, refine=refine)
+        y, x0 = y + w * yi, x0 + w * xi
+    return y, x0
+
+
 def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """:func:`predict` and the fitted initial state of the (first) block.
 
@@ -199,6 +222,9 @@ def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> 
         outs = [predict_state(s, effects, lost=None if lost is None else lost[a:a + s.n], refine=refine)
                 for s, a in zip(seg.parts, np.cumsum([0] + [s.n for s in seg.parts[:-1]]))]
         return np.concatenate([o[0] for o in outs]), outs[0][1]
+    random = [e for e in list(seg.extra) + list(effects) if isinstance(e, VariableDelay)]
+    if random:
+        return _expected_over_delay(seg, effects, random, lost, refine)
     effects = seg.base_effects() + list(effects)
     st = split_stages(effects)
     u_init = float(seg.u[0])

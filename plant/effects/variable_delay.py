@@ -88,6 +88,43 @@ class VariableDelay(Effect):
         t = np.asarray(t, float)
         return t + self.sequence(t.size, h, rng, k0), np.asarray(u, float)
 
+    def quadrature(self, h: float, offset: float = 0.0, nodes: int = 4) -> tuple[np.ndarray, np.ndarray]:
+        """Delays and weights whose weighted sum is the expectation over this delay's distribution.
+
+        Why: on a linear plant the expected output under i.i.d. delays is
+        the response to the expected applied input, which between two
+        samples ramps from ``u(k-1)`` to ``u(k)`` along the delay's CDF; that
+        is the delay-weighted average of the constant-delay responses, a
+        smooth function of the delay except where ``offset + tau`` (a known
+        input delay added) crosses a multiple of ``h``. So the support
+        ``[tau_mean - spread/2, tau_mean + spread/2]`` is split at those
+        crossings and each piece gets ``nodes``-point Gauss-Legendre.
+        A given ``taus`` sequence has no distribution: an error.
+
+        Examples
+        --------
+        >>> t, w = VariableDelay(0.5).quadrature(1.0)
+        >>> round(float(w.sum()), 12), round(float(t @ w), 12)
+        (1.0, 0.5)
+        """
+        if self.taus:
+            raise EffectError("variable_delay: an explicit taus sequence has no distribution to average over")
+        if not self.tau_mean < h:
+            raise EffectError(f"variable_delay: expected tau_mean < h = {h}, got tau_mean = {self.tau_mean}")
+        widest = 2.0 * min(self.tau_mean, h - self.tau_mean)
+        spread = widest if self.spread is None else min(self.spread, widest)
+        lo, hi = self.tau_mean - spread / 2, self.tau_mean + spread / 2
+        if spread <= 1e-12 * h:
+            return np.array([self.tau_mean]), np.array([1.0])
+        cuts = [k * h - offset for k in range(int(np.floor((offset + lo) / h)) + 1, int(np.ceil((offset + hi) / h)))]
+        edges = [lo] + [c for c in cuts if lo < c < hi] + [hi]
+        x, w = np.polynomial.legendre.leggauss(nodes)
+        taus, weights = [], []
+        for a, b in zip(edges[:-1], edges[1:]):
+            taus.append(a + (b - a) * (x + 1) / 2)
+            weights.append(w * (b - a) / 2 / spread)
+        return np.concatenate(taus), np.concatenate(weights)
+
     def mean_model(self) -> DeadTime:
         """Model 2's deterministic counterpart: a fractional dead-time ``tau_mean``."""
         return DeadTime(self.tau_mean)

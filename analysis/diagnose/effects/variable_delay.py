@@ -30,8 +30,9 @@ class VariableDelayHooks(DiagnosisEffect):
     def fit(self, seg):
         h = seg.h
         grid = h * np.arange(0, 1, 1 / 16)
-        tau = min(scalar_fit(seg, lambda v: (DeadTime(max(v, 0.0)),), grid), np.nextafter(h, 0))
-        return Fitted(self.name, {"tau_mean": tau}, (VariableDelay(tau).mean_model(),), 1)
+        top = np.nextafter(h, 0)
+        tau = min(scalar_fit(seg, lambda v: (VariableDelay(min(max(v, 0.0), top)),), grid), top)
+        return Fitted(self.name, {"tau_mean": tau}, (VariableDelay(tau),), 1)
 
     def delay_of(self, fitted):
         return fitted.parameters["tau_mean"]
