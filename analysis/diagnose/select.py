@@ -18,36 +18,28 @@ noise explains the difference. Evidence can rule a candidate out:
   mean-delay model to grow with the squared input increments (Breusch-Pagan,
   ``p < HETERO_P``); ``dead_time`` below one period is ruled out when they do
   (the same mean model, but a constant delay leaves no such trace);
-- near ties: an eligible ``variable_delay`` with a positive score gets
-  ``TIE ln(n_eff)`` added to it for the delay-variation evidence, so it wins
-  over a candidate less than that far ahead and the reported ranking follows
-  the reported scores;
-- ``packet_loss`` pays ``ln(n_eff) / 2`` for every loss it decodes on the
-  validation part (the losses are latent parameters).
+- ``variable_delay`` is scored by its held-out likelihood with the variance
+  the random delay adds where the input moves, and ``packet_loss`` by its
+  held-out marginal likelihood with the losses integrated out, each as the
+  equivalent sum of squares (their modules say how).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MIN_GAIN", "HETERO_P", "TIE", "score", "rank"]
+__all__ = ["MIN_GAIN", "HETERO_P", "score", "rank"]
 
 #: Smallest share of the nominal validation residual energy a candidate must remove.
 MIN_GAIN = 0.05
 #: Significance of the heteroscedasticity that marks a variable delay. Strict,
-#: because it overturns score leads (``TIE``) and rules out short dead times:
+#: because it rules ``variable_delay`` in and short dead times out:
 #: with the test on the plain output-error residual
 #: (:func:`residual.heteroscedasticity`, ``ma_order=0``) the mean-delay misfit
 #: of a true actuator lag reached p = 0.0014 on the generator's cases
 #: (``actuator_lag-first-open-s0``); the weakest detected variable delay is
 #: p = 7e-5 (``second-open-s1``), the missed ones 0.0017-0.05.
 HETERO_P = 0.001
-#: A significant delay variation picks ``variable_delay`` over a candidate that
-#: scores at most ``TIE ln(n_eff)`` better (a short actuator lag fits like a
-#: short mean delay; only the variation tells them apart). 2 since the blocked
-#: cross-validation judges every sample once, twice the held-out samples of the
-#: former half split (1 then): score differences doubled, and so does the bonus.
-TIE = 2.0
 
 
 def score(sse0: float, sse: float, k: float, n_eff: float) -> float:
