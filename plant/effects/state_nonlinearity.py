@@ -42,6 +42,26 @@ def _norm(plant: LtiPlant) -> float:
     return float(np.linalg.norm(plant.A, 2))
 
 
+@lru_cache(maxsize=256)
+def _balanced(plant: LtiPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(t, A_b, B_b, C_b, ||A_b||)`` of the diagonally balanced realisation ``x = diag(t) z``.
+
+    Orders 1 and 2 stay as they are (their plain-float kernel matches the
+    flow step for step). Why: the companion form of a plant with large coefficients has a norm
+    far above its eigenvalues (3150 against 21 for a third-order drive),
+    and the Runge-Kutta step bound follows the norm. The scaling is by
+    powers of two (:func:`scipy.linalg.matrix_balance`), so moving between
+    the two coordinates is exact in floating point.
+    """
+    from scipy.linalg import matrix_balance
+
+    if plant.order <= 2:  # the plain-float kernel's route (CubicKernel): same steps as before, no scaling
+        return np.ones(plant.order), plant.A, plant.B[:, 0], plant.C[0], _norm(plant)
+    A_b, T = matrix_balance(plant.A, permute=False)
+    t = np.diag(T).copy()
+    return t, A_b, plant.B[:, 0] / t, plant.C[0] * t, float(np.linalg.norm(A_b, 2))
+
+
 class CubicKernel:
     """The Runge-Kutta flow of one interval length ``dt``, in plain floats for orders 1 and 2.
 
@@ -197,23 +217,34 @@ class StateNonlinearity(Effect):
         x = np.asarray(x, float).copy()
         if dt <= 0:
             return x, mode
-        cv = self.velocity_row(plant)
-        C = plant.C[0]
-        B = plant.B[:, 0]
-        y, v = float(C @ x), float(cv @ x)
+        # integrate in the balanced coordinates z = x / t (the same flow; a step bound from a smaller norm)
+        t, A, B, C, norm_a = _balanced(plant)
+        cv = self.velocity_row(plant) * t
+        z = x / t
+        y, v = float(C @ z), float(cv @ z)
         if not (abs(y) < 1e100 and abs(v) < 1e100):
-            raise EffectError("state_nonlinearity: the state diverged (softening spring past its turning point?)")
+            raise EffectError(_DIVERGED)
         # a bound on the norm of the local Jacobian A - B (3 k3 y^2 C + 3 c3 v^2 c_v)
         nb = float(np.linalg.norm(B))
-        jn = _norm(plant) + 3.0 * nb * (abs(self.k3) * y * y + abs(self.c3) * v * v * float(np.linalg.norm(cv)))
+        jn = norm_a + 3.0 * nb * (abs(self.k3) * y * y * float(np.linalg.norm(C))
+                                  + abs(self.c3) * v * v * float(np.linalg.norm(cv)))
         steps = int(min(max(np.ceil(dt * jn / RK_STEP), int(self.substeps)), 100_000))
         s = dt / steps
+        k3c, c3c = self.k3, self.c3
+
+        def rhs(z):
+            yy = np.float64(C @ z)
+            vv = np.float64(cv @ z)
+            with np.errstate(over="ignore", invalid="ignore"):
+                return A @ z + B * (u - k3c * yy**3 - c3c * vv**3)
+
         for _ in range(steps):
-            k1 = self._rhs(plant, cv, x, u)
-            k2 = self._rhs(plant, cv, x + 0.5 * s * k1, u)
-            k3 = self._rhs(plant, cv, x + 0.5 * s * k2, u)
-            k4 = self._rhs(plant, cv, x + s * k3, u)
-            x = x + (s / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-            if not np.all(np.isfinite(x)):
-                raise EffectError("state_nonlinearity: the state diverged (softening spring past its turning point?)")
+            k1 = rhs(z)
+            k2 = rhs(z + 0.5 * s * k1)
+            k3 = rhs(z + 0.5 * s * k2)
+            k4 = rhs(z + s * k3)
+            z = z + (s / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            if not np.all(np.isfinite(z)):
+                raise EffectError(_DIVERGED)
+        x = z * t
         return x, mode

@@ -97,6 +97,23 @@ def test_duffing_against_solve_ivp(k3, c3):
     assert np.max(np.abs(y - xs[:, 0])) < 1e-6 * np.max(np.abs(xs[:, 0]))
 
 
+def test_third_order_cubic_stiffness_against_solve_ivp():
+    """A stiff companion form (coefficients in the thousands, as the coupled drives' model): the balanced
+    coordinates the Runge-Kutta flow runs in give the same trajectory as solve_ivp on the plant's own ODE."""
+    a2, a1, a0, b0, k3 = 11.45, 475.1, 3114.3, 5737.7, 0.05
+    p = LtiPlant((b0,), (1.0, a2, a1, a0))
+    rng = np.random.default_rng(5)
+    h = 0.02
+    u = np.repeat(rng.normal(0.0, 1.0, 20), 5)
+    y = simulate(p, h, u, [StateNonlinearity(k3)]).y
+
+    def f(s, uk):  # y''' + a2 y'' + a1 y' + a0 y = b0 (u - k3 y^3), y the output and its derivatives
+        return [s[1], s[2], b0 * (uk - k3 * s[0] ** 3) - a0 * s[0] - a1 * s[1] - a2 * s[2]]
+
+    xs = _ivp(f, [0.0, 0.0, 0.0], u, h, max_step=h / 8)
+    assert np.max(np.abs(y - xs[:, 0])) < 1e-6 * np.max(np.abs(xs[:, 0]))
+
+
 def test_cubic_damping_needs_a_velocity():
     p = LtiPlant((1.0, 1.0), (1.0, 1.0, 2.0))  # relative degree one
     with pytest.raises(EffectError, match="relative degree"):
