@@ -16,10 +16,9 @@ from jitterloop.services.loop.scenario import Scenario
 from jitterloop.services.studies.experiment import run_inproc
 
 
-_SEED1 = pytest.mark.xfail(strict=True, reason="issue 11 blocked CV: rd100 seed 1 now answers actuator_lag (score 427.8, T = 2.16 s) over variable_delay (289.7, tau_mean 1.51 s, true 1.37 s; Breusch-Pagan p = 5e-82); the half split named variable_delay")
 
 
-@pytest.mark.parametrize("seed", [pytest.param(1, marks=_SEED1), 3])
+@pytest.mark.parametrize("seed", [1, 2, 3])
 def test_inproc_rd100_variable_delay_found(seed):
     log = run_inproc(Scenario("first", "rd100", 2, seed, n_samples=400))
     data = dataset_from_arrays(log.t, log.u, log.y, log.r, source="inproc rd100")
@@ -30,7 +29,6 @@ def test_inproc_rd100_variable_delay_found(seed):
     assert d.fit_after > d.fit_before
 
 
-@_SEED1
 def test_mcap_recording_of_the_loop_is_diagnosed(tmp_path):
     from jitterloop.analysis.diagnose import load_data
     from jitterloop.services.loop.scenario import build_loop
