@@ -12,8 +12,9 @@ __all__ = ["plot_diagnosis"]
 def plot_diagnosis(d: Diagnosis, path) -> Path:
     """Write a PNG: data, nominal and augmented free runs; residuals before/after.
 
-    The held-out half (where ``fit_before`` and ``fit_after`` are measured) is
-    shaded; the located windows are marked on the residual panel.
+    The fits in the legend are the held-out fits of the blocked
+    cross-validation (every block judged by the model fitted on the other
+    fold); the located windows are shaded on the residual panel.
     """
     import matplotlib
 
@@ -25,16 +26,16 @@ def plot_diagnosis(d: Diagnosis, path) -> Path:
     t = d.t
     ax1.plot(t, d.y, ".", ms=2.5, color="0.35", label="recorded y")
     ax1.plot(t, d.y_nominal, lw=1.2, color="tab:red", label=f"nominal (held-out fit {d.fit_before:.1f} %)")
+    chosen = d.chosen or ((d.effect, d.parameters),)
+    names = " + ".join(name for name, _ in chosen)
     if d.mismatch:
         ax1.plot(t, d.y_augmented, lw=1.2, color="tab:blue",
-                 label=f"nominal + {d.effect} (held-out fit {d.fit_after:.1f} %)")
-    tv = t[d.val_start] if 0 < d.val_start < t.size else t[0]
-    for ax in (ax1, ax2):
-        ax.axvspan(tv, t[-1], color="0.92", zorder=0)
+                 label=f"nominal + {names} (held-out fit {d.fit_after:.1f} %)")
     ax1.set_ylabel("y")
     ax1.legend(loc="best", fontsize=8)
-    params = ", ".join(f"{k}={v:.3g}" for k, v in d.parameters.items())
-    ax1.set_title(f"diagnosis: {d.effect}" + (f" ({params})" if params else "") + "   (shaded: held-out half)")
+    params = ", ".join(f"{k}={v:.3g}" for _, ps in chosen for k, v in ps.items())
+    ax1.set_title(f"diagnosis: {names}" + (f" ({params})" if params else "")
+                  + "   (fits: blocked cross-validation, held out)")
     ax2.plot(t, d.y - d.y_nominal, lw=0.8, color="tab:red", label="residual, nominal")
     if d.mismatch:
         ax2.plot(t, d.y - d.y_augmented, lw=0.8, color="tab:blue", label="residual, augmented")
