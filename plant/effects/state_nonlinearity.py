@@ -233,9 +233,9 @@ class StateNonlinearity(Effect):
         k3c, c3c = self.k3, self.c3
 
         def rhs(z):
-            yy = np.float64(C @ z)
-            vv = np.float64(cv @ z)
-            with np.errstate(over="ignore", invalid="ignore"):
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is caught after the step
+                yy = np.float64(C @ z)
+                vv = np.float64(cv @ z)
                 return A @ z + B * (u - k3c * yy**3 - c3c * vv**3)
 
         for _ in range(steps):
