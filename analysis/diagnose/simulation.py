@@ -18,10 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.signal import lfilter
 
 from jitterloop.plant.effects import (
     DeadTime,
     EffectError,
+    PacketLoss,
     SensorOffset,
     VariableDelay,
     apply_outputs,
@@ -108,6 +110,22 @@ class Segment:
             Phi = discretize(plant, self.h).Phi
             self._O[key] = free_response(Phi, plant.C, self.n)
         return self._O[key]
+
+
+def expected_applied(u, p: float) -> np.ndarray:
+    """The expected applied input under i.i.d. losses of rate ``p`` (held value before: ``u[0]``).
+
+    ``E[u_a(k)] = (1 - p) u(k) + p E[u_a(k - 1)]``: the actuator holds the
+    last received value, so the mean is a first-order recursive average.
+
+    Examples
+    --------
+    >>> expected_applied([0.0, 1.0, 1.0], 0.5).tolist()
+    [0.0, 0.5, 0.75]
+    """
+    u = np.asarray(u, float)
+    zi = np.array([p * u[0]]) if u.size else None
+    return lfilter([1.0 - p], [1.0, -p], u, zi=zi)[0] if u.size else u
 
 
 def join(segments) -> Segment:
@@ -225,6 +243,13 @@ def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> 
     random = [e for e in list(seg.extra) + list(effects) if isinstance(e, VariableDelay)]
     if random:
         return _expected_over_delay(seg, effects, random, lost, refine)
+    lossy = [e for e in list(seg.extra) + list(effects) if isinstance(e, PacketLoss)]
+    if lossy and lost is None:
+        # random losses with no mask (an exported loss model): the expected applied input under the rate
+        rest = [e for e in effects if not isinstance(e, PacketLoss)]
+        mean = Segment(seg.plant, seg.h, expected_applied(seg.u, lossy[0].loss_rate), seg.y, seg.input_delay, seg.t0,
+                       extra=tuple(e for e in seg.extra if not isinstance(e, PacketLoss)))
+        return predict_state(mean, rest, refine=refine)
     effects = seg.base_effects() + list(effects)
     st = split_stages(effects)
     u_init = float(seg.u[0])

@@ -43,14 +43,6 @@ CONFIGS = {
 
 #: Effects that fail, with the measured reason (strict: a fix makes the test pass and then fail as XPASS).
 KNOWN_FAILURES = {
-    "asymmetric_friction": "the diagnosis's nominal run of a model with a force effect fits x0 by the linear model "
-                           "(predict, not refined on the hybrid flow as candidates are): held-out fit 94.38 % "
-                           "where the refined x0 gives 94.53 % (first diagnosis 94.49 %), and backlash, "
-                           "dead_time, dead_zone earn a score of 31-34 on that start-up misfit",
-    "absolute_output": "not in the case generator (cases.GENERATED_EFFECTS); and a model file holding the fold "
-                       "would have its x0 fitted linearly by the nominal run, not through the fold",
-    "packet_loss": "generated packet-loss cases are answered none (0 of 18 configurations, seeds 0-2); a "
-                   "chosen packet_loss also stops diagnose at x0 (the sampled route needs the lost mask)",
 }
 
 #: Effects that the data cannot tell from another, exactly: with every block's initial state fitted, a constant
@@ -80,7 +72,7 @@ def test_diagnosing_against_the_exported_model_says_none(effect, tmp_path):
     named = d["effect"]
     assert named in (effect, EQUIVALENT.get(effect)), [(c["effect"], c["score"]) for c in d["candidates"][:3]]
     m = load_model(exported)
-    # the file holds what the diagnosis simulates (a variable delay is written as its mean dead time)
+    # the file holds what the diagnosis simulates (a variable delay as the random delay, losses as their rate)
     assert len(m.effects) == 1 and len(m.x0) >= 1
     assert main(["diagnose", str(folder / "data.csv"), "--model", str(exported), "--json", str(again),
                  "--candidates", cands, "--quiet"]) == 0

@@ -29,7 +29,7 @@ from jitterloop.plant.effects import PacketLoss
 
 from jitterloop.analysis.diagnose.located import effects_of, find_effect
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
-from jitterloop.analysis.diagnose.simulation import Segment, join, predict
+from jitterloop.analysis.diagnose.simulation import Segment, expected_applied, join, predict
 
 __all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml",
            "refit_loss_rate", "expected_applied", "expected_segment", "HeldOutEvidence", "held_out_evidence",
@@ -253,22 +253,6 @@ def _fit_packet_loss(seg: Segment, iterations: int = 8, p0: float = 0.05, sigma2
                   {"sigma2": sigma2, "lost": int(lost.sum()), "ar": ar})
 
 
-def expected_applied(u, p: float) -> np.ndarray:
-    """The expected applied input under i.i.d. losses of rate ``p`` (held value before: ``u[0]``).
-
-    ``E[u_a(k)] = (1 - p) u(k) + p E[u_a(k - 1)]``: the actuator holds the
-    last received value, so the mean is a first-order recursive average.
-
-    Examples
-    --------
-    >>> expected_applied([0.0, 1.0, 1.0], 0.5).tolist()
-    [0.0, 0.5, 0.75]
-    """
-    u = np.asarray(u, float)
-    zi = np.array([p * u[0]]) if u.size else None
-    return lfilter([1.0 - p], [1.0, -p], u, zi=zi)[0] if u.size else u
-
-
 def expected_segment(seg: Segment, p: float) -> Segment:
     """``seg`` with its input replaced by :func:`expected_applied` (block by block)."""
     if seg.parts:
@@ -441,6 +425,10 @@ class PacketLossHooks(DiagnosisEffect):
 
     name = "packet_loss"
     what = "lost actuation messages (the actuator holds its last value)"
+
+    def applies(self, seg):
+        # a model that already drops commands at a rate: its losses are the model's, not a candidate's
+        return not any(isinstance(e, PacketLoss) for e in seg.extra)
 
     def fit(self, seg):
         f = _fit_packet_loss(seg)
