@@ -41,7 +41,7 @@ from jitterloop.analysis.diagnose.candidates import fit_candidate
 from jitterloop.analysis.diagnose.effects import Fitted, registered
 from jitterloop.analysis.diagnose.effects.base import segment_sse
 from jitterloop.analysis.diagnose.select import MIN_GAIN, score
-from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict, predict_state
+from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict_state
 
 __all__ = ["Judged", "NOT_COMBINED", "MAX_EFFECTS", "POOL", "name_of", "with_extra", "namespaced",
            "forward_select", "refit_all", "side", "STARTS", "COMPANIONS"]

@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from jitterloop.plant.effects import EffectStepper
+from jitterloop.plant.effects import EffectError, EffectStepper
 from jitterloop.plant.effects.coulomb_friction import STUCK
 
 from jitterloop.analysis.diagnose.residual import Window
+from jitterloop.analysis.diagnose.simulation import predict_state
 
 __all__ = ["TOLERANCE", "MERGE_GAP", "effects_of", "find_effect", "located_for", "intervals", "interval_mask", "stuck_mask", "union_mask",
            "located_counts", "precision_recall"]
@@ -151,6 +152,26 @@ def stuck_mask(seg, effects, x0=None, u_init=None) -> np.ndarray:
         mode[k + 1] = st.mode
     stuck = mode == STUCK
     return stuck[:-1] | stuck[1:]
+
+
+def sticking(fitted_or_effects, seg, cls) -> np.ndarray | None:
+    """The ``active`` mask of a friction effect of class ``cls``: sticking in the chosen model.
+
+    The model's velocity is zero while the force stays below the break-away,
+    from its exact hybrid simulation on ``seg`` (every effect of the model,
+    since the others change the force; random losses, which a single
+    simulation would draw, are left out), started from its own fitted
+    initial state (:func:`stuck_mask`; from rest when that cannot be fitted).
+    ``None`` when the model holds no such effect.
+    """
+    if find_effect(fitted_or_effects, cls) is None:
+        return None
+    effects = tuple(e for e in effects_of(fitted_or_effects) if e.name != "packet_loss")
+    try:
+        x0 = predict_state(seg, effects)[1]
+    except (EffectError, np.linalg.LinAlgError, ValueError):
+        x0 = None
+    return stuck_mask(seg, effects, x0=x0)
 
 
 def _dilate(mask: np.ndarray, m: int) -> np.ndarray:

@@ -100,43 +100,10 @@ def _cmd_diagnose(args) -> int:
 
 
 def _replay(args, data, model) -> int:
-    """``--replay``: the fit of the model file (plant + its effects) on the data, no diagnosis."""
-    import json
+    """``--replay``: the fit of the model file (plant + its effects) on the data, no diagnosis (as ``replay``)."""
+    from jitterloop.services.cli.replay import report
 
-    import numpy as np
-
-    from jitterloop.analysis.diagnose import fit_percent
-    from jitterloop.analysis.diagnose.simulation import Segment, predict_state
-    from jitterloop.plant.effects import DeadTime, simulate
-
-    seg = Segment(model.plant, data.h, data.u, data.y, model.input_delay, float(data.t[0]), extra=model.effects)
-    y_fit, x0 = predict_state(seg, refine=True)
-    out = {"fit": fit_percent(data.y, y_fit), "x0": [float(v) for v in x0]}
-    if model.x0:
-        eff = ([DeadTime(model.input_delay)] if model.input_delay > 0 else []) + list(model.effects)
-        try:
-            y_file = simulate(model.plant, data.h, data.u, eff, x0=np.asarray(model.x0), u_init=float(data.u[0])).y
-            out["fit_file_x0"] = fit_percent(data.y, y_file)
-        except ValueError as exc:
-            raise CliError(f"{args.model}: initial_state.x0 does not fit the model's state ({exc})") from None
-    args.json.write_text(json.dumps(out, indent=2) + "\n")
-    if args.plot is not None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(9, 3.5))
-        ax.plot(data.t, data.y, lw=0.8, label="measured")
-        ax.plot(data.t, y_fit, lw=0.8, label=f"model file, x0 fitted ({out['fit']:.1f} %)")
-        ax.set_xlabel("t (s)")
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.plot, dpi=120)
-        plt.close(fig)
-    if not args.quiet:
-        extra = f"; with the file's x0 {out['fit_file_x0']:.1f} %" if "fit_file_x0" in out else ""
-        print(f"replay {args.model} on {args.data}: fit {out['fit']:.1f} % (x0 fitted on the record){extra}")
+    report(args.model, args.data, data, model, args.json, args.plot)
     return 0
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from jitterloop.services.cli.common import CliError
 
-__all__ = ["register"]
+__all__ = ["register", "report"]
 
 
 def _plot(path: Path, data, y_fit, fit: float) -> None:
@@ -35,10 +35,7 @@ def _plot(path: Path, data, y_fit, fit: float) -> None:
 
 
 def _cmd_replay(args) -> int:
-    import json
-
     from jitterloop.analysis.diagnose import load_data, load_model
-    from jitterloop.analysis.diagnose.replay import replay_fits
 
     for flag, p in (("--json", args.json), ("--plot", args.plot)):
         if p is not None and not p.parent.exists():
@@ -51,22 +48,35 @@ def _cmd_replay(args) -> int:
     if model.input_delay >= span:
         raise CliError(f"{args.model}: plant.input_delay: expected less than the data's length ({span:g} s), "
                        f"got {model.input_delay:g} s")
-    out = replay_fits(data, model)
+    report(args.model, args.data, data, model, args.json, args.plot)
+    return 0
+
+
+def report(model_path, data_path, data, model, json_path=None, plot_path=None) -> dict:
+    """Print the replay fits of ``model`` on ``data``; write the JSON and the plot when asked (``diagnose --replay`` too)."""
+    import json
+
+    from jitterloop.analysis.diagnose.replay import replay_fits
+
+    try:
+        out = replay_fits(data, model)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     y_fit = out.pop("y_fit")
-    if args.json is not None:
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
-    if args.plot is not None:
-        _plot(args.plot, data, y_fit, out["fit"])
+    if json_path is not None:
+        json_path.write_text(json.dumps(out, indent=2) + "\n")
+    if plot_path is not None:
+        _plot(plot_path, data, y_fit, out["fit"])
     held = out["fit_held_out"]
     held_text = ("not reproduced for a file of several effects" if held is None
                  else f"{held:.12g} %")
-    print(f"replay {args.model} on {args.data}")
+    print(f"replay {model_path} on {data_path}")
     print(f"held-out fit (blocked cross-validation, as diagnose's fit_after): {held_text}")
     print(f"judged blocks, the file's parameters as they are (diagnose's fit_before with this file): "
           f"{out['fit_blocks']:.12g} %")
     extra = f"; from the file's x0 {out['fit_file_x0']:.12g} %" if "fit_file_x0" in out else ""
     print(f"whole record, free run, x0 fitted: {out['fit']:.12g} %{extra}")
-    return 0
+    return out
 
 
 def register(subparsers) -> None:

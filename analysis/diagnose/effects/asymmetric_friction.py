@@ -26,8 +26,8 @@ from jitterloop.analysis.diagnose.effects.base import (
     u_scale,
 )
 from jitterloop.analysis.diagnose.effects.coulomb_friction import symmetric_level
-from jitterloop.analysis.diagnose.located import effects_of, find_effect, stuck_mask
-from jitterloop.analysis.diagnose.simulation import predict, predict_state
+from jitterloop.analysis.diagnose.located import sticking
+from jitterloop.analysis.diagnose.simulation import predict
 
 __all__ = ["AsymmetricFrictionHooks"]
 
@@ -73,22 +73,8 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
         return Fitted(self.name, {"fc_pos": fp, "fc_neg": fn, "viscous": b}, (AsymmetricFriction(fp, fn, b),), 3)
 
     def active(self, fitted_or_effects, seg):
-        """Sticking: the chosen model's velocity is zero while the force stays below the break-away.
-
-        From the model's exact hybrid simulation on ``seg`` (every effect of
-        the model, since the others change the force; random losses, which a
-        single simulation would draw, are left out), started from its own
-        fitted initial state (:func:`..located.stuck_mask`; from rest when
-        that cannot be fitted).
-        """
-        if find_effect(fitted_or_effects, AsymmetricFriction) is None:
-            return None
-        effects = tuple(e for e in effects_of(fitted_or_effects) if e.name != "packet_loss")
-        try:
-            x0 = predict_state(seg, effects)[1]
-        except (EffectError, np.linalg.LinAlgError, ValueError):
-            x0 = None
-        return stuck_mask(seg, effects, x0=x0)
+        """Sticking: the chosen model's velocity is zero while the force stays below the break-away."""
+        return sticking(fitted_or_effects, seg, AsymmetricFriction)
 
     def size(self, p, h):
         return f"fc_pos = {p['fc_pos']:.4g}, fc_neg = {p['fc_neg']:.4g}, extra viscous {p['viscous']:.4g}"

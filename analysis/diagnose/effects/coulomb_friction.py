@@ -12,8 +12,7 @@ import numpy as np
 
 from jitterloop.plant.effects import CoulombFriction, EffectError
 
-from jitterloop.analysis.diagnose.located import effects_of, find_effect, stuck_mask
-from jitterloop.analysis.diagnose.simulation import predict_state
+from jitterloop.analysis.diagnose.located import sticking
 from jitterloop.analysis.diagnose.effects.base import (
     DiagnosisEffect,
     Fitted,
@@ -57,22 +56,8 @@ class CoulombFrictionHooks(DiagnosisEffect):
         return Fitted(self.name, {"fc": fc}, (CoulombFriction(fc),), 1)
 
     def active(self, fitted_or_effects, seg):
-        """Sticking: the chosen model's velocity is zero while the force stays below the break-away.
-
-        From the model's exact hybrid simulation on ``seg`` (every effect of
-        the model, since the others change the force; random losses, which a
-        single simulation would draw, are left out), started from its own
-        fitted initial state (:func:`..located.stuck_mask`; from rest when
-        that cannot be fitted).
-        """
-        if find_effect(fitted_or_effects, CoulombFriction) is None:
-            return None
-        effects = tuple(e for e in effects_of(fitted_or_effects) if e.name != "packet_loss")
-        try:
-            x0 = predict_state(seg, effects)[1]
-        except (EffectError, np.linalg.LinAlgError, ValueError):
-            x0 = None
-        return stuck_mask(seg, effects, x0=x0)
+        """Sticking: the chosen model's velocity is zero while the force stays below the break-away."""
+        return sticking(fitted_or_effects, seg, CoulombFriction)
 
     def case_parameters(self, m, h, su, sy, sign):
         return {"fc": 0.8 * su * m}

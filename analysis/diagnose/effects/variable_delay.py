@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.signal import fftconvolve
 
-from jitterloop.plant.effects import DeadTime, VariableDelay, sampled_response, split_stages
+from jitterloop.plant.effects import DeadTime, VariableDelay, sampled_response
 
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, EvidenceContext, Fitted, register, scalar_fit
 from jitterloop.analysis.diagnose.select import HETERO_P
