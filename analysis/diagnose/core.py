@@ -272,6 +272,18 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
             best = next(c for c in cands if c.effect == name_of(chosen.names))
         else:
             best = next(c for c in cands if c.effect == chosen.names[0])
+    twin = None
+    if best is not None and "+" not in best.effect:
+        # a tie the data cannot break (equal predictions): name the effect the other is the same as, and say so
+        for c in cands:
+            if c is best or "+" in c.effect or not (c.eligible and not c.note):
+                continue
+            pair = {registered(best.effect).same_as, registered(c.effect).same_as}
+            if (c.effect in pair or best.effect in pair) and abs(c.score - best.score) <= 1e-6 * max(1.0, abs(best.score)):
+                if registered(best.effect).same_as == c.effect:
+                    best, c = c, best
+                twin = c
+                break
     if best is not None:
         cands = [best] + [c for c in cands if c is not best]  # the chosen candidate ranks first
     evidence_kwargs = dict(windows=tuple(windows), correlations=corr, resid=rtest, hetero_p=hetero_p,
@@ -302,6 +314,9 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     unexplained = _unexplained(model, data, full, y_aug, ev.resid_after)
     text = explain(best.effect, params, fit_before, best.fit, ev, located, h, implausible=implausible,
                    unexplained=unexplained)
+    if twin is not None:
+        text += (f" {twin.effect} ({registered(twin.effect).size(twin.parameters, h)}) fits identically: with every "
+                 f"block's initial state fitted the data cannot tell it from {best.effect}.")
     # located: where the chosen effect acts when it is intermittent, else the residual's energy windows
     acts = located_for([registered(best.effect)], f, full, data.t, res)
     return Diagnosis(True, best.effect, params, text, tuple(located if acts is None else acts), fit_before, best.fit,

@@ -117,6 +117,9 @@ class DiagnosisEffect:
         The vocabulary word (as :data:`jitterloop.plant.effects.EFFECTS`).
     what : str
         The phrase of the explanation ("a constant dead time between ...").
+    same_as : str
+        An effect that predicts identically on this data (a tie the data
+        cannot break): the diagnosis names that one and says so.
     delay_evidence : bool
         The fitted effect carries a mean delay (``delay_of``) from which the
         delay-variation evidence (:attr:`EvidenceContext.hetero_p`) is computed.
@@ -125,6 +128,9 @@ class DiagnosisEffect:
     name: str = ""
     what: str = ""
     delay_evidence: bool = False
+    #: An effect whose predictions the data cannot tell from this one's (equal scores): on such a tie the
+    #: diagnosis names that one and says that this one fits identically.
+    same_as: str = ""
 
     # -- fitting and prediction ------------------------------------------------------------
     def applies(self, seg: Segment) -> bool:

@@ -36,6 +36,9 @@ class InputOffsetHooks(OffsetCheck, DiagnosisEffect):
 
     name = "input_offset"
     what = "a constant force or torque at the plant input (input offset)"
+    # with every block's initial state fitted, a constant input offset of a stable plant is a sensor offset of
+    # (static gain x offset) plus a free response: the same prediction, the same score to the last digits
+    same_as = "sensor_offset"
 
     def fit(self, seg):
         y_forced, O = forced_and_free(seg)
