@@ -58,8 +58,10 @@ def test_real_data_ship_with_the_repository_and_their_readmes():
 
 def test_no_code_reads_the_shared_data_folder():
     outside = "/".join(("shared", "data"))  # spelled so that this file does not match itself
+    # the project's own sources: build output and environments inside the checkout are not the project's
+    skip = {".git", "build", "dist", ".venv", "venv", "runs"}
     hits = [str(p.relative_to(REPO)) for p in REPO.rglob("*.py")
-            if ".git" not in p.parts and outside in p.read_text(errors="replace")]
+            if not skip & set(p.relative_to(REPO).parts) and outside in p.read_text(errors="replace")]
     assert hits == []
 
 
