@@ -59,6 +59,9 @@ STARTS = 2
 REFIT_PASSES = 3
 #: Effects never combined (their held-out score is not a plain simulation error).
 NOT_COMBINED = ("packet_loss", "quantization")
+#: Simulations per free parameter (plus one) the joint least-squares step of a composition may use, its
+#: finite-difference Jacobians included: about four Gauss-Newton steps.
+JOINT_EVALUATIONS = 4 * 2
 
 
 def name_of(names) -> str:
@@ -158,25 +161,44 @@ def _joint(members: list, seg: Segment, refine: bool = False) -> list:
         return members
     keys, x, make = built
     bad = np.full(seg.n, 1e3 * (np.std(seg.y) + 1.0))
+    # a budget of simulations, Jacobian columns included (least_squares' max_nfev does not count those): a
+    # composition with a hybrid or Runge-Kutta member costs a full simulation per evaluation
+    budget = JOINT_EVALUATIONS * (x.size + 1)
+    seen = {"calls": 0, "best": None}
 
     def res(v):
+        seen["calls"] += 1
+        if seen["calls"] > budget:
+            raise _OutOfBudget
         try:
             r = seg.y - predict_state(seg, make(v), refine=refine)[0]
         except (EffectError, np.linalg.LinAlgError, ValueError):
             return bad
-        return r if np.all(np.isfinite(r)) else bad
+        r = r if np.all(np.isfinite(r)) else bad
+        if seen["best"] is None or r @ r < seen["best"][1]:
+            seen["best"] = (np.array(v, float), float(r @ r))
+        return r
 
     r0 = res(x)
-    out = least_squares(res, x, x_scale=np.abs(x) + 1e-3 * (np.abs(x).max() + 1e-9), max_nfev=8 * (x.size + 1))
-    if not (out.fun @ out.fun < r0 @ r0):
+    try:
+        least_squares(res, x, x_scale=np.abs(x) + 1e-3 * (np.abs(x).max() + 1e-9), max_nfev=8 * (x.size + 1))
+    except _OutOfBudget:
+        pass
+    if not (seen["best"][1] < r0 @ r0):
         return members
+    out_x = seen["best"][0]  # the best point evaluated (least squares' own end point is one of them)
     new, i = [], 0
-    for m, e in zip(members, make(out.x)):
+    for m, e in zip(members, make(out_x)):
         n = len(m.parameters)
-        new.append(dataclasses.replace(m, parameters=dict(zip(m.parameters, map(float, out.x[i:i + n]))),
+        new.append(dataclasses.replace(m, parameters=dict(zip(m.parameters, map(float, out_x[i:i + n]))),
                                        effects=(e,)))
         i += n
     return new
+
+
+class _OutOfBudget(Exception):
+    """The joint refinement used its simulations (the best point seen is kept)."""
+
 
 
 def _valid(make, v) -> bool:
