@@ -77,16 +77,21 @@ def _friction(rng, n=1200):
     return u, simulate(LtiPlant((2.0,), (0.5, 1.0)), H, u, [CoulombFriction(0.25)]).y
 
 
-@pytest.mark.parametrize("make, nominal", [
-    (_extra_pole, LtiPlant((2.0,), (0.5, 1.0))),
-    (_cubic_stiffness, LtiPlant((1.0,), (1.0, 1.2, 4.0))),
-    (_friction, LtiPlant((2.0,), (0.5, 1.0))),
+#: packet_loss against the true physics and the rivals that fit such data (the whole vocabulary with its
+#: compositions costs minutes on the cubic case: every composition runs the Runge-Kutta flow)
+_RIVALS = ("packet_loss", "variable_delay", "dead_time", "gain_mismatch", "sensor_offset", "dead_zone")
+
+
+@pytest.mark.parametrize("make, nominal, truth", [
+    (_extra_pole, LtiPlant((2.0,), (0.5, 1.0)), "actuator_lag"),
+    (_cubic_stiffness, LtiPlant((1.0,), (1.0, 1.2, 4.0)), "state_nonlinearity"),
+    (_friction, LtiPlant((2.0,), (0.5, 1.0)), "coulomb_friction"),
 ])
-def test_packet_loss_does_not_win_on_unmodelled_physics(make, nominal):
+def test_packet_loss_does_not_win_on_unmodelled_physics(make, nominal, truth):
     rng = np.random.default_rng(11)
     u, y = make(rng)
     y = y + 0.01 * np.std(y) * rng.normal(size=y.size)
-    d = diagnose(dataset_from_arrays(H * np.arange(u.size), u, y), NominalModel(nominal))
+    d = diagnose(dataset_from_arrays(H * np.arange(u.size), u, y), NominalModel(nominal), candidates=(truth,) + _RIVALS)
     assert d.effect != "packet_loss", [(c.effect, c.score) for c in d.candidates[:3]]
     pl = [c for c in d.candidates if c.effect == "packet_loss"]
     assert not pl or pl[0].score < d.candidates[0].score
