@@ -160,6 +160,8 @@ def _joint(members: list, seg: Segment, refine: bool = False) -> list:
     if built is None:
         return members
     keys, x, make = built
+    if not np.all(np.isfinite(x)):
+        return members  # a one-sided limit (an infinite parameter) has no scale to refine on
     bad = np.full(seg.n, 1e3 * (np.std(seg.y) + 1.0))
     # a budget of simulations, Jacobian columns included (least_squares' max_nfev does not count those): a
     # composition with a hybrid or Runge-Kutta member costs a full simulation per evaluation

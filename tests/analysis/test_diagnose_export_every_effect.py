@@ -43,6 +43,8 @@ CONFIGS = {
 
 #: Effects that fail, with the measured reason (strict: a fix makes the test pass and then fail as XPASS).
 KNOWN_FAILURES = {
+    "absolute_output": "not in the case generator (cases.GENERATED_EFFECTS); and a model file holding the fold "
+                       "would have its x0 fitted linearly by the nominal run, not through the fold",
 }
 
 #: Effects that the data cannot tell from another, exactly: with every block's initial state fitted, a constant
