@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from jitterloop.plant.effects import AsymmetricFriction, CoulombFriction, EffectError
+from jitterloop.plant.effects import AsymmetricFriction, EffectError
 
 from jitterloop.analysis.diagnose.effects.base import (
     DiagnosisEffect,
@@ -25,7 +25,7 @@ from jitterloop.analysis.diagnose.effects.base import (
     segment_sse,
     u_scale,
 )
-from jitterloop.analysis.diagnose.effects.coulomb_friction import symmetric_level
+from jitterloop.analysis.diagnose.effects.coulomb_friction import friction_applies, symmetric_level
 from jitterloop.analysis.diagnose.located import sticking
 from jitterloop.analysis.diagnose.simulation import predict
 
@@ -39,11 +39,7 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
     what = "direction-dependent Coulomb friction with a viscous-friction mismatch at the plant input"
 
     def applies(self, seg):
-        try:
-            CoulombFriction(0.1).velocity_row(seg.plant)
-            return True
-        except EffectError:
-            return False
+        return friction_applies(seg)
 
     def fit(self, seg):
         s = u_scale(seg)

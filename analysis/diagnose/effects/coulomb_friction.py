@@ -38,6 +38,15 @@ def symmetric_level(seg) -> float:
     return memo(seg, "coulomb_friction.fc", compute)
 
 
+def friction_applies(seg) -> bool:
+    """Whether a friction force can act on this plant: it needs a velocity (first order, or C B = 0)."""
+    try:
+        CoulombFriction(0.1).velocity_row(seg.plant)
+        return True
+    except EffectError:
+        return False
+
+
 class CoulombFrictionHooks(DiagnosisEffect):
     """A force ``-fc sign(v)`` at the plant input, with stick-slip."""
 
@@ -45,11 +54,7 @@ class CoulombFrictionHooks(DiagnosisEffect):
     what = "Coulomb friction opposing the velocity at the plant input"
 
     def applies(self, seg):
-        try:
-            CoulombFriction(0.1).velocity_row(seg.plant)
-            return True
-        except EffectError:
-            return False
+        return friction_applies(seg)
 
     def fit(self, seg):
         fc = symmetric_level(seg)
