@@ -35,6 +35,7 @@ from jitterloop.plant.effects import DeadTime, EffectError, VOCABULARY
 from jitterloop.analysis.diagnose.candidates import CANDIDATES, fit_candidate, predict_candidate
 from jitterloop.analysis.diagnose.compose import Context, Judged, forward_select, name_of, namespaced, refit_all
 from jitterloop.analysis.diagnose.effects import EvidenceContext, Ranges, registered
+from jitterloop.analysis.diagnose.effects.base import FORCE_FIT_SAMPLES
 from jitterloop.analysis.diagnose.data import Dataset, NominalModel
 from jitterloop.analysis.diagnose.explain import explain, explain_composition
 from jitterloop.analysis.diagnose.located import located_for
@@ -305,7 +306,8 @@ def diagnose(data: Dataset, model: NominalModel, candidates=DEFAULT_CANDIDATES, 
     f, yv = fitted[best.effect]
     # selected on held-out blocks; the parameters are then re-estimated on all the judged blocks (select on
     # held-out data, then refit on all of it); fit_after stays the cross-validated held-out fit
-    f = registered(best.effect).refit(f, judged)
+    hooks = registered(best.effect)
+    f = hooks.refit(f, full if hooks.contiguous_refit and full.n <= FORCE_FIT_SAMPLES else judged)
     params = dict(f.parameters)
     y_aug, _ = predict_candidate(f, full)
     # a latent-loss model's state is reported with no command of the first block taken as lost

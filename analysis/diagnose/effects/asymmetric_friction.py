@@ -37,6 +37,7 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
 
     name = "asymmetric_friction"
     what = "direction-dependent Coulomb friction with a viscous-friction mismatch at the plant input"
+    contiguous_refit = True
 
     def applies(self, seg):
         return friction_applies(seg)

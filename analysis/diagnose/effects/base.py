@@ -123,6 +123,13 @@ class DiagnosisEffect:
     delay_evidence : bool
         The fitted effect carries a mean delay (``delay_of``) from which the
         delay-variation evidence (:attr:`EvidenceContext.hetero_p`) is computed.
+    contiguous_refit : bool
+        The chosen effect is re-estimated on the whole record as one
+        stretch from one initial state (when it is at most
+        :data:`FORCE_FIT_SAMPLES` long), not on the judged blocks each
+        from its own: a block's free initial velocity trades off against
+        a friction level (on a generated case it pulled the levels 15 %
+        low), and ``located``'s sticking is a threshold on those levels.
     """
 
     name: str = ""
@@ -131,6 +138,7 @@ class DiagnosisEffect:
     #: An effect whose predictions the data cannot tell from this one's (equal scores): on such a tie the
     #: diagnosis names that one and says that this one fits identically.
     same_as: str = ""
+    contiguous_refit: bool = False
 
     # -- fitting and prediction ------------------------------------------------------------
     def applies(self, seg: Segment) -> bool:
