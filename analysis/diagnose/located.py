@@ -18,13 +18,15 @@ members act at different places.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from jitterloop.plant.effects import EffectError, EffectStepper
 from jitterloop.plant.effects.coulomb_friction import STUCK
 
 from jitterloop.analysis.diagnose.residual import Window
-from jitterloop.analysis.diagnose.simulation import predict_state
+from jitterloop.analysis.diagnose.simulation import predict, predict_state
 
 __all__ = ["TOLERANCE", "MERGE_GAP", "effects_of", "find_effect", "located_for", "intervals", "interval_mask", "stuck_mask", "union_mask",
            "located_counts", "precision_recall"]
@@ -154,24 +156,78 @@ def stuck_mask(seg, effects, x0=None, u_init=None) -> np.ndarray:
     return stuck[:-1] | stuck[1:]
 
 
-def sticking(fitted_or_effects, seg, cls) -> np.ndarray | None:
-    """The ``active`` mask of a friction effect of class ``cls``: sticking in the chosen model.
+#: One-sided normal quantile of the friction levels' band in :func:`sticking` (95 %).
+STICK_Z = 1.645
+
+
+def sticking(fitted_or_effects, seg, cls, levels=("fc",)) -> np.ndarray | None:
+    """The ``active`` mask of a friction effect of class ``cls``: where the chosen model may stick.
 
     The model's velocity is zero while the force stays below the break-away,
     from its exact hybrid simulation on ``seg`` (every effect of the model,
     since the others change the force; random losses, which a single
     simulation would draw, are left out), started from its own fitted
     initial state (:func:`stuck_mask`; from rest when that cannot be fitted).
-    ``None`` when the model holds no such effect.
+
+    Why a band: sticking is a threshold on the friction levels, and a
+    record pins them only to a standard error (on a generated case the
+    fitted levels sat 7 % low, 1.2 standard errors, and the stuck samples
+    of the fitted model were 77 % of the true ones). The mask is taken with
+    the ``levels`` (field names of ``cls``) raised to the upper end of their
+    one-sided 95 % interval (:func:`level_errors`): the samples where
+    sticking is consistent with the data. ``None`` when the model holds no
+    such effect.
     """
-    if find_effect(fitted_or_effects, cls) is None:
+    e = find_effect(fitted_or_effects, cls)
+    if e is None:
         return None
-    effects = tuple(e for e in effects_of(fitted_or_effects) if e.name != "packet_loss")
+    effects = tuple(x for x in effects_of(fitted_or_effects) if x.name != "packet_loss")
+    try:
+        se = level_errors(seg, effects, e, levels)
+        upper = replace(e, **{f: getattr(e, f) + STICK_Z * s for f, s in zip(levels, se)})
+        effects = tuple(upper if x is e else x for x in effects)
+    except (EffectError, np.linalg.LinAlgError, ValueError):
+        pass
     try:
         x0 = predict_state(seg, effects)[1]
     except (EffectError, np.linalg.LinAlgError, ValueError):
         x0 = None
     return stuck_mask(seg, effects, x0=x0)
+
+
+def level_errors(seg, effects, e, levels, rel_step: float = 1e-2) -> np.ndarray:
+    """Standard errors of the fields ``levels`` of effect ``e`` among ``effects``, by least squares theory.
+
+    ``sqrt(diag(s^2 (J^T J)^-1))`` with ``J`` the central-difference
+    Jacobian of the free-run output (initial state refitted,
+    :func:`..simulation.predict`) in the levels and ``s^2`` the residual
+    variance; a step of ``rel_step`` of the level's size (the hybrid
+    simulation's output is only piecewise smooth in a level). Zero for a
+    level the data do not move (a singular ``J``).
+    """
+    effects = tuple(effects)
+    i = next((j for j, x in enumerate(effects) if x is e), None)
+    if i is None:
+        i = effects.index(e)  # an equal effect (ValueError when there is none)
+
+    def swapped(x):
+        return effects[:i] + (x,) + effects[i + 1:]
+
+    y0 = predict(seg, effects)
+    r = np.asarray(seg.y, float) - y0
+    cols = []
+    for f in levels:
+        v = float(getattr(e, f))
+        d = rel_step * max(abs(v), 1e-6 * float(np.max(np.abs(seg.u))) + 1e-12)
+        lo = replace(e, **{f: max(v - d, 0.0)})
+        hi = replace(e, **{f: v + d})
+        y_hi = predict(seg, swapped(hi))
+        y_lo = predict(seg, swapped(lo))
+        cols.append((y_hi - y_lo) / (v + d - max(v - d, 0.0)))
+    J = np.column_stack(cols)
+    s2 = float(r @ r) / max(seg.n - len(levels), 1)
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
 
 def _dilate(mask: np.ndarray, m: int) -> np.ndarray:

@@ -27,7 +27,7 @@ from jitterloop.analysis.diagnose.located import interval_mask, located_counts, 
 from jitterloop.analysis.diagnose.simulation import Segment, fit_percent, predict
 
 __all__ = ["case_rows", "effect_table", "INTERMITTENT", "located_case", "true_run", "true_active", "located_rows",
-           "located_table"]
+           "located_table", "loss_footprints", "visible_active", "VISIBLE_SNR"]
 
 #: The intermittent effects, whose ``located`` is where they act (issue 11 item 9).
 INTERMITTENT: tuple[str, ...] = ("saturation", "dead_zone", "backlash", "coulomb_friction", "asymmetric_friction",
@@ -155,6 +155,55 @@ def true_active(case: Case) -> np.ndarray:
     raise ValueError(f"{case.effect!r} is not intermittent; expected one of {', '.join(INTERMITTENT)}")
 
 
+#: A lost command is visible when undoing it alone would move the noise-free output by at least this many
+#: noise standard deviations (in the 2-norm over the record).
+VISIBLE_SNR = 2.0
+
+
+def loss_footprints(case: Case) -> np.ndarray:
+    """Per command, the 2-norm of the output change that undoing its loss alone would make (0 if it arrived).
+
+    A command ``k`` lost while ``u(k)`` differs from the held value: had it
+    arrived, the applied input would be ``u(k)`` over ``k .. j-1`` (``j``
+    the next arrival; the losses in between hold it) instead of the held
+    ``a(k)``. The output change is that input change through the plant's
+    one-sample pulse response (:func:`..effects.packet_loss._pulse_response`),
+    every other command as it truly was.
+    """
+    from jitterloop.analysis.diagnose.effects.packet_loss import _pulse_response
+
+    run = true_run(case)
+    u, a, arrived = case.data.u, run["applied"], run["arrived"]
+    n = u.size
+    seg = Segment(case.model.plant, case.data.h, u, case.data.y, case.model.input_delay)
+    g, d = _pulse_response(seg, n)
+    nxt = np.full(n + 1, n)
+    for k in range(n - 1, -1, -1):
+        nxt[k] = k if arrived[k] else nxt[k + 1]
+    out = np.zeros(n)
+    for k in np.flatnonzero(~arrived & (a != u)).tolist():
+        da = np.zeros(n)
+        da[k:nxt[k + 1]] = u[k] - a[k]
+        dy = np.convolve(da, g)[: max(n - d, 0)]
+        out[k] = float(np.linalg.norm(dy))
+    return out
+
+
+def visible_active(case: Case) -> np.ndarray:
+    """:func:`true_active`, for ``packet_loss`` only the visible losses (:data:`VISIBLE_SNR`).
+
+    Why: a loss that moves the output by less than the noise is there, but no
+    record can show it (even a decoder that knew the plant, the noise and
+    every other loss finds under two thirds of all losses in closed loop,
+    docs/diagnosis.md); recall is counted over the losses the output shows,
+    precision still against every loss that changed the applied input.
+    """
+    truth = true_active(case)
+    if case.effect != "packet_loss":
+        return truth
+    return truth & (loss_footprints(case) >= VISIBLE_SNR * case.noise_std)
+
+
 def located_case(effect: str, plant: str = "motor", loop: str = "open", seed: int = 0) -> Case:
     """A generated case of an intermittent effect.
 
@@ -188,7 +237,10 @@ def located_rows(effects=INTERMITTENT, plants=tuple(PLANTS), loops=("open", "clo
     Each case is diagnosed with its own effect as the only candidate (or
     with every candidate, ``all_candidates``); where the effect is named,
     the reported intervals are read as samples and counted against
-    :func:`true_active` (:func:`..located.located_counts`, +-3 h). Where it
+    :func:`true_active` (:func:`..located.located_counts`, +-3 h): ``counts``
+    has precision against every active sample and recall over the visible
+    ones (:func:`visible_active`: the same for every effect but packet
+    loss), ``counts_all`` recall over every active sample too. Where it
     is not (the concealed losses are mostly answered ``none``), ``located``
     is measured as if it had been chosen: the effect fitted on the whole
     record, its ``active`` mask as intervals (``chosen`` is then False).
@@ -209,25 +261,33 @@ def located_rows(effects=INTERMITTENT, plants=tuple(PLANTS), loops=("open", "clo
                         hooks = registered(effect)
                         seg = Segment(c.model.plant, h, c.data.u, c.data.y)
                         found = located_for([hooks], hooks.fit(seg), seg, t)
+                    mask = interval_mask(found, t, h)
+                    every = located_counts(mask, truth)
+                    seen = located_counts(mask, visible_active(c))
                     rows.append({"case": c.name, "effect": effect, "named": d.effect, "chosen": chosen,
-                                 "counts": located_counts(interval_mask(found, t, h), truth),
+                                 "counts": every[:2] + seen[2:], "counts_all": every,
                                  "active_share": float(truth.mean()), "intervals": len(found)})
     return rows
 
 
 def located_table(rows) -> str:
-    """Markdown table of :func:`located_rows`: per effect, precision and recall pooled over its cases."""
+    """Markdown table of :func:`located_rows`: per effect, precision and recall pooled over its cases.
+
+    ``located recall`` is over the visible active samples (:func:`visible_active`), the next column over
+    every active one (they differ for ``packet_loss`` only).
+    """
     out = ["| effect | cases (named / as if chosen) | active share (median) | located precision | located recall "
-           "| lowest case (P / R) |",
-           "| --- | --- | --- | --- | --- | --- |"]
+           "| recall over every active sample | lowest case (P / R) |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
     for effect in dict.fromkeys(r["effect"] for r in rows):
         rs = [r for r in rows if r["effect"] == effect]
         named = sum(r["chosen"] for r in rs)
         share = np.median([r["active_share"] for r in rs])
         p, rc = precision_recall([r["counts"] for r in rs])
+        rc_all = precision_recall([r.get("counts_all", r["counts"]) for r in rs])[1]
         worst = min(rs, key=lambda r: min(precision_recall(r["counts"])))
         wp, wr = precision_recall(worst["counts"])
-        out.append(f"| {effect} | {named} / {len(rs) - named} | {100 * share:.1f} % | {p:.2f} | {rc:.2f} | "
+        out.append(f"| {effect} | {named} / {len(rs) - named} | {100 * share:.1f} % | {p:.2f} | {rc:.2f} | {rc_all:.2f} | "
                    f"{worst['case']}: {wp:.2f} / {wr:.2f} |")
     return "\n".join(out)
 

@@ -15,7 +15,16 @@ from jitterloop.analysis.diagnose.located import (
     stuck_mask,
 )
 from jitterloop.analysis.diagnose.simulation import Segment
-from jitterloop.analysis.diagnose.table import INTERMITTENT, located_case, located_rows, true_active, true_run
+from jitterloop.analysis.diagnose.table import (
+    INTERMITTENT,
+    VISIBLE_SNR,
+    located_case,
+    located_rows,
+    loss_footprints,
+    true_active,
+    true_run,
+    visible_active,
+)
 
 
 def _brute_counts(p, q, m):
@@ -113,24 +122,117 @@ LOCATED_SETS = {
     "dead_zone": [(p, lo) for p in ("first", "second", "motor") for lo in ("open", "closed")],
     "backlash": [(p, lo) for p in ("first", "second", "motor") for lo in ("open", "closed")],
     "coulomb_friction": [("second", "open"), ("second", "closed")],
-    "asymmetric_friction": [("second", "open")],
+    "asymmetric_friction": [("second", "open"), ("second", "closed")],
     "packet_loss": [(p, lo) for p in ("first", "second", "motor") for lo in ("open", "closed")],
 }
 
-#: Measured short of 0.8, with the reason (docs/diagnosis.md).
-SHORT = {
-    "asymmetric_friction": "recall 0.57 (precision 1.00): both fitted levels are about 7 % low, and sticking is a "
-                           "threshold (with the true levels the same mask reaches recall 0.98)",
-    "packet_loss": "recall 0.58 (precision 0.97): most losses in closed loop change the applied input by less than "
-                   "the noise can show (median 0.15 against an input spread of 0.3-0.6); the decoder's MAP "
-                   "decisions miss them",
-}
-
-
 @pytest.mark.parametrize("effect", INTERMITTENT)
-def test_located_precision_and_recall_reach_0_8(effect, request):
-    if effect in SHORT:
-        request.applymarker(pytest.mark.xfail(reason=SHORT[effect], strict=True))
+def test_located_precision_and_recall_reach_0_8(effect):
     rows = [r for p, lo in LOCATED_SETS[effect] for r in located_rows((effect,), (p,), (lo,))]
     precision, recall = precision_recall([r["counts"] for r in rows])
     assert precision >= 0.8 and recall >= 0.8, (precision, recall, [(r["case"], r["counts"]) for r in rows])
+
+
+def _zoh_output(plant, h, applied):
+    """Noise-free output of ``plant`` from rest under a zero-order hold, by scipy (an independent route)."""
+    from scipy.signal import cont2discrete, dlsim
+
+    A, B, C, _, _ = cont2discrete((plant.A, plant.B, plant.C, np.zeros((1, 1))), h, method="zoh")
+    return dlsim((A, B, C, np.zeros((1, 1)), h), np.asarray(applied, float)[:, None])[1][:, 0]
+
+
+@pytest.mark.parametrize("plant, loop", [("first", "closed"), ("second", "open"), ("motor", "closed")])
+def test_loss_footprints_equal_a_rerun_with_that_loss_undone(plant, loop):
+    """Each footprint against scipy's simulation of the applied input with that one command arrived."""
+    c = located_case("packet_loss", plant, loop, 0)
+    run = true_run(c)
+    u, a, arrived = c.data.u, run["applied"], run["arrived"]
+    y = _zoh_output(c.model.plant, c.data.h, a)
+    # the run itself: scipy's output of the true applied input is the generator's noise-free output
+    assert np.allclose(y, run["y_clean"], atol=1e-9 * (1 + np.max(np.abs(y))))
+    fp = loss_footprints(c)
+    lost = np.flatnonzero(~arrived & (a != u))
+    assert lost.size >= 5 and np.all(fp[arrived] == 0.0)
+    for k in lost[:: max(lost.size // 12, 1)].tolist():
+        a2 = a.copy()
+        j = k
+        while j < u.size and (j == k or not arrived[j]):
+            a2[j] = u[k]
+            j += 1
+        assert fp[k] == pytest.approx(np.linalg.norm(_zoh_output(c.model.plant, c.data.h, a2) - y), rel=1e-6, abs=1e-12)
+
+
+def _oracle_losses(c) -> np.ndarray:
+    """MAP loss decisions of a decoder that knows the plant, the noise, the rate and every other command's fate."""
+    run = true_run(c)
+    u, a, arrived = c.data.u, run["applied"], run["arrived"]
+    e = c.data.y - run["y_clean"]
+    y = run["y_clean"]
+    p = c.parameters["loss_rate"]
+    prior = np.log(p / (1.0 - p))
+    out = np.zeros(u.size, bool)
+    for k in range(1, u.size):
+        # the other hypothesis: lost (hold a(k-1)) for an arrival, arrived (apply u(k)) for a loss
+        alt = a[k - 1] if arrived[k] else u[k]
+        if alt == a[k]:
+            continue
+        a2 = a.copy()
+        j = k
+        while j < u.size and (j == k or not arrived[j]):
+            a2[j] = alt
+            j += 1
+        dy = _zoh_output(c.model.plant, c.data.h, a2) - y
+        llr = (np.sum(e * e) - np.sum((e - dy) ** 2)) / (2.0 * c.noise_std ** 2)  # ln p(y | alt) / p(y | truth)
+        out[k] = (prior + llr > 0) if arrived[k] else (prior - llr > 0)
+    return out
+
+
+def test_no_decoder_finds_most_invisible_losses():
+    """Why recall is counted over visible losses: an oracle's MAP decisions miss most of the others.
+
+    In closed loop most lost commands change the applied input by less than
+    the noise shows; even a decoder that knows everything but the one command
+    finds under 0.8 of all losses, while over the visible ones it finds
+    nearly all.
+    """
+    found_all, found_seen = [], []
+    for plant in ("first", "second", "motor"):
+        c = located_case("packet_loss", plant, "closed", 0)
+        mask = _oracle_losses(c)
+        found_all.append(located_counts(mask, true_active(c)))
+        found_seen.append(located_counts(mask, visible_active(c)))
+    assert precision_recall(found_all)[1] < 0.7
+    assert precision_recall(found_seen)[1] > 0.85
+    assert VISIBLE_SNR == 2.0
+
+
+def test_friction_level_error_is_the_curvature_of_the_residual_energy():
+    """:func:`level_errors` (a Jacobian) against the curvature of the SSE on a grid of levels (another route)."""
+    from jitterloop.plant.effects import CoulombFriction
+
+    from jitterloop.analysis.diagnose.effects.base import segment_sse
+    from jitterloop.analysis.diagnose.located import level_errors
+
+    c = located_case("coulomb_friction", "second", "open", 0)
+    seg = Segment(c.model.plant, c.data.h, c.data.u, c.data.y)
+    fc = registered("coulomb_friction").fit(seg).parameters["fc"]
+    se = float(level_errors(seg, (CoulombFriction(fc),), CoulombFriction(fc), ("fc",))[0])
+    assert 0.0 < se < 0.5 * fc
+    grid = fc + se * np.linspace(-3.0, 3.0, 13)
+    sse = np.array([segment_sse(seg, (CoulombFriction(v),)) for v in grid])
+    curvature = 2.0 * np.polyfit(grid, sse, 2)[0]  # d2 SSE / d fc2
+    s2 = segment_sse(seg, (CoulombFriction(fc),)) / (seg.n - 1)
+    assert se == pytest.approx(np.sqrt(2.0 * s2 / curvature), rel=0.25)
+
+
+def test_sticking_band_covers_the_fitted_model_s_sticking():
+    """The located mask of friction holds every sample where the fitted model itself sticks."""
+    from jitterloop.plant.effects import AsymmetricFriction
+
+    c = located_case("asymmetric_friction", "second", "open", 0)
+    seg = Segment(c.model.plant, c.data.h, c.data.u, c.data.y)
+    f = registered("asymmetric_friction").fit(seg)
+    own = stuck_mask(seg, f.effects, x0=None)
+    band = registered("asymmetric_friction").active(f, seg)
+    assert isinstance(f.effects[0], AsymmetricFriction) and own.any()
+    assert np.mean(band[own]) > 0.95 and band.sum() >= own.sum()

@@ -71,7 +71,7 @@ class AsymmetricFrictionHooks(DiagnosisEffect):
 
     def active(self, fitted_or_effects, seg):
         """Sticking: the chosen model's velocity is zero while the force stays below the break-away."""
-        return sticking(fitted_or_effects, seg, AsymmetricFriction)
+        return sticking(fitted_or_effects, seg, AsymmetricFriction, levels=("fc_pos", "fc_neg"))
 
     def size(self, p, h):
         return f"fc_pos = {p['fc_pos']:.4g}, fc_neg = {p['fc_neg']:.4g}, extra viscous {p['viscous']:.4g}"
