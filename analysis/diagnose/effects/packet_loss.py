@@ -27,8 +27,9 @@ from scipy.signal import lfilter
 from jitterloop.plant.discretize import delayed_arx_polynomials, discretize
 from jitterloop.plant.effects import PacketLoss
 
-from jitterloop.analysis.diagnose.located import effects_of, find_effect
+from jitterloop.analysis.diagnose.located import TOLERANCE, effects_of, find_effect
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, register
+from jitterloop.analysis.diagnose.effects.loss_located import applied_of, likely_windows, refine_losses
 from jitterloop.analysis.diagnose.simulation import Segment, expected_applied, join, predict
 
 __all__ = ["PacketLossHooks", "LossPosterior", "loss_posteriors", "loss_rate_ml",
@@ -470,10 +471,13 @@ class PacketLossHooks(DiagnosisEffect):
 
         ``located`` is a report, not a score: once the effect is chosen, the
         mean-field posterior of every command's loss (:func:`loss_posteriors`)
-        at the fitted rate is taken on all of ``seg``; a command counts as
-        lost when its posterior exceeds one half (a loss inside a hold
-        changes nothing and is not a place where the effect acts). The
-        model's other effects are part of the nominal model of the decoder.
+        at the fitted rate is taken on all of ``seg``, its MAP decisions are
+        refined by exact flips on the hold model
+        (:func:`.loss_located.refine_losses`), and the most probable command
+        of every ``+-TOLERANCE`` window where a loss is more likely than not
+        is added (:func:`.loss_located.likely_windows`). A loss inside a hold
+        changes nothing and is not a place where the effect acts. The model's
+        other effects are part of the nominal model of the decoder.
         """
         e = find_effect(fitted_or_effects, PacketLoss)
         if e is None:
@@ -484,8 +488,14 @@ class PacketLossHooks(DiagnosisEffect):
         sigma2 = getattr(fitted_or_effects, "extra", {}).get("sigma2")
         if sigma2 is None:
             sigma2 = float(np.var(np.diff(seg.y - predict(seg))) / 2.0) or 1e-12
-        post = loss_posteriors(seg, min(max(e.loss_rate, 1e-4), 0.9), sigma2)
-        return (post.q > 0.5) & post.observable
+        p = min(max(e.loss_rate, 1e-4), 0.9)
+        post = loss_posteriors(seg, p, sigma2)
+        lost = (post.q > 0.5) & post.observable
+        if not seg.parts:
+            g, d = _pulse_response(seg, min(seg.n, 4000))
+            lost = refine_losses(seg.u, seg.y - predict(seg), g, d, post.sigma2, p, lost)
+            lost &= applied_of(seg.u, lost) != seg.u
+        return lost | (likely_windows(np.where(post.observable, post.q, 0.0), TOLERANCE) & post.observable)
 
     def size(self, p, h):
         return f"about {100 * p['loss_rate']:.1f} % of commands lost"
