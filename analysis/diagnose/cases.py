@@ -62,7 +62,11 @@ CASE_EFFECTS: tuple[str, ...] = (
 #: real data and the physics of real rigs (issue 11), i.e. every effect of the diagnosis's registry.
 GENERATED_EFFECTS: tuple[str, ...] = CASE_EFFECTS + (
     "output_saturation", "static_output_nonlinearity", "input_offset", "asymmetric_friction", "state_nonlinearity",
+    "absolute_output",
 )
+#: The stride of a composition's stream key: the number of generated effects when compositions came (kept, so
+#: every composition case stays the same, bit for bit, as effects are added after it).
+_PAIR_STRIDE = 17
 
 #: Sides of the loop by stage (:data:`jitterloop.plant.effects.base.STAGES`): what happens to the command
 #: before it reaches the plant (schedule, input and actuator stages), a force inside the plant, the sensor.
@@ -226,7 +230,7 @@ def _case_key(effect: str, plant: str, loop: str) -> int:
     if len(m) < 2:
         return GENERATED_EFFECTS.index(effect) * 1000 + base
     i, j = (GENERATED_EFFECTS.index(e) for e in m)
-    return 1_000_000 + (i * len(GENERATED_EFFECTS) + j) * 1000 + base
+    return 1_000_000 + (i * _PAIR_STRIDE + j) * 1000 + base
 
 
 def generate_case(effect: str, plant: str = "first", loop: str = "open", seed: int = 0,

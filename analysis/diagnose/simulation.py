@@ -33,6 +33,7 @@ from jitterloop.plant.effects import (
     simulate,
     split_stages,
 )
+from jitterloop.plant.effects.absolute_output import AbsoluteOutput
 from jitterloop.plant.effects.output_saturation import OutputSaturation
 from jitterloop.plant.discretize import discretize
 from jitterloop.plant.lti import LtiPlant
@@ -294,5 +295,41 @@ def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> 
     p = augmented_plant(seg.plant, effects)
     r = sampled_response(seg.plant, seg.h, seg.u, [e for e in effects if e.stage != "output"], lost=lost,
                          u_init=u_init, O=seg.free(p))
+    folds = [e for e in st["output"] if isinstance(e, AbsoluteOutput)]
+    if folds:
+        # a fold hides the sign of the output before it: x0 is fitted through the model's output maps
+        x0 = fold_x0(seg.y, r.y_forced, r.O, effects, folds[0].level)
+        return apply_outputs(effects, r.output(x0)), x0
     x0 = _x0_fit(r.O, seg.y - offset - r.y_forced, mask)
     return apply_outputs(effects, r.output(x0)), x0
+
+
+def fold_x0(y, y_forced, O, effects, level: float) -> np.ndarray:
+    """``x0`` of a linear response ``y_forced + O x0`` seen through output maps that fold it at ``level``.
+
+    Why: ``|v - level|`` hides the sign of ``v``, so no linear fit finds
+    ``x0``. Least squares through the maps (:func:`apply_outputs` of
+    ``effects``), from the linear estimates that take the output before the
+    fold as lying above and as lying below it, on the whole record and on its
+    first samples (where the initial state shows most); the best is kept.
+    """
+    y = np.asarray(y, float)
+    maps = split_stages(effects)["output"]
+
+    def res(x):
+        return y - apply_outputs(maps, y_forced + O @ x)
+
+    jac = "2-point"
+    if len(maps) == 1 and isinstance(maps[0], AbsoluteOutput):
+        def jac(x):  # d|v - level| / dx = sign(v - level) O
+            return -np.sign(y_forced + O @ x - level)[:, None] * O
+
+    best = None
+    m = min(y.size, max(4 * O.shape[1], 10))
+    for part in (slice(None), slice(0, m)):
+        for sign in (1.0, -1.0):
+            x, *_ = np.linalg.lstsq(O[part], (level + sign * (y - level) - y_forced)[part], rcond=None)
+            out = least_squares(res, x, jac=jac, max_nfev=20 * (x.size + 1))
+            if best is None or out.cost < best.cost:
+                best = out
+    return best.x

@@ -30,7 +30,7 @@ def _spread(case):
 
 def test_every_registered_effect_has_a_generator():
     # absolute_output (a sign-blind sensor, for the coupled drives' record) has no generated case yet
-    assert set(REGISTRY) - {"absolute_output"} <= set(GENERATED_EFFECTS)
+    assert set(REGISTRY) <= set(GENERATED_EFFECTS)
     assert set(PLANT_SIDE) == {n for n in REGISTRY if side(n) == "plant"}
 
 

@@ -42,10 +42,7 @@ CONFIGS = {
 }
 
 #: Effects that fail, with the measured reason (strict: a fix makes the test pass and then fail as XPASS).
-KNOWN_FAILURES = {
-    "absolute_output": "not in the case generator (cases.GENERATED_EFFECTS); and a model file holding the fold "
-                       "would have its x0 fitted linearly by the nominal run, not through the fold",
-}
+KNOWN_FAILURES: dict[str, str] = {}
 
 #: Effects that the data cannot tell from another, exactly: with every block's initial state fitted, a constant
 #: input offset of a stable plant is its static gain times the offset plus a free response, i.e. a sensor offset

@@ -15,11 +15,12 @@ candidate is ruled out (it would be clipping peaks, not folding a sign).
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import least_squares, minimize_scalar
+from scipy.optimize import minimize_scalar
 
 from jitterloop.plant.effects import AbsoluteOutput, sampled_response
 
 from jitterloop.analysis.diagnose.effects.base import DiagnosisEffect, Fitted, Ranges, register
+from jitterloop.analysis.diagnose.simulation import fold_x0
 
 __all__ = ["AbsoluteOutputHooks", "predict_folded", "BELOW", "MAX_BELOW"]
 
@@ -38,20 +39,8 @@ def _responses(seg) -> list:
 def _block(part, r, level: float) -> tuple[np.ndarray, np.ndarray]:
     """Prediction and ``x0`` of one contiguous block (nominal response ``r``) with the fold at ``level``."""
     fold = AbsoluteOutput(level)
-
-    def res(x):
-        return part.y - fold.map_output(r.y_forced + r.O @ x)
-
-    def jac(x):  # d|v - level| / dx = sign(v - level) O
-        return -np.sign(r.y_forced + r.O @ x - level)[:, None] * r.O
-
-    best = None
-    for sign in (1.0, -1.0):  # the block's output before the fold taken above, then below the level
-        x, *_ = np.linalg.lstsq(r.O, level + sign * (part.y - level) - r.y_forced, rcond=None)
-        out = least_squares(res, x, jac=jac, max_nfev=20 * (x.size + 1))
-        if best is None or out.cost < best.cost:
-            best = out
-    return fold.map_output(r.y_forced + r.O @ best.x), best.x
+    x = fold_x0(part.y, r.y_forced, r.O, (fold,), level)
+    return fold.map_output(r.y_forced + r.O @ x), x
 
 
 def predict_folded(seg, level: float, responses=None) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +107,8 @@ class AbsoluteOutputHooks(DiagnosisEffect):
         return f"fold at level {params['level']:.4g}"
 
     def case_parameters(self, m, h, su, sy, sign):
-        return {"level": 0.0}
+        # the fold rises from three spreads below the output's mean (nothing folds) to the mean (its lower half)
+        return {"level": -3.0 * sy * (1.0 - m)}
 
 
 register(AbsoluteOutputHooks())
