@@ -163,26 +163,33 @@ def test_loss_footprints_equal_a_rerun_with_that_loss_undone(plant, loop):
 
 
 def _oracle_losses(c) -> np.ndarray:
-    """MAP loss decisions of a decoder that knows the plant, the noise, the rate and every other command's fate."""
+    """MAP loss decisions of a decoder that knows the plant, the noise, the rate and every other command's fate.
+
+    The output change of each alternative is the input change through the plant's pulse response (the route
+    :func:`test_loss_footprints_equal_a_rerun_with_that_loss_undone` checks against scipy).
+    """
+    from jitterloop.analysis.diagnose.effects.packet_loss import _pulse_response
+
     run = true_run(c)
     u, a, arrived = c.data.u, run["applied"], run["arrived"]
+    n = u.size
+    g, d = _pulse_response(Segment(c.model.plant, c.data.h, u, c.data.y), n)
     e = c.data.y - run["y_clean"]
-    y = run["y_clean"]
     p = c.parameters["loss_rate"]
     prior = np.log(p / (1.0 - p))
-    out = np.zeros(u.size, bool)
-    for k in range(1, u.size):
-        # the other hypothesis: lost (hold a(k-1)) for an arrival, arrived (apply u(k)) for a loss
+    nxt = np.full(n + 1, n)
+    for k in range(n - 1, -1, -1):
+        nxt[k] = k if arrived[k] else nxt[k + 1]
+    out = np.zeros(n, bool)
+    for k in range(1, n - d):
+        # the other hypothesis: lost (hold a(k-1)) for an arrival, arrived (apply u(k)) for a loss; either way
+        # the value changes over k and the losses after it that hold it
         alt = a[k - 1] if arrived[k] else u[k]
         if alt == a[k]:
             continue
-        a2 = a.copy()
-        j = k
-        while j < u.size and (j == k or not arrived[j]):
-            a2[j] = alt
-            j += 1
-        dy = _zoh_output(c.model.plant, c.data.h, a2) - y
-        llr = (np.sum(e * e) - np.sum((e - dy) ** 2)) / (2.0 * c.noise_std ** 2)  # ln p(y | alt) / p(y | truth)
+        dy = (alt - a[k]) * np.convolve(np.ones(nxt[k + 1] - k), g)[: n - k - d]
+        ek = e[k + d:k + d + dy.size]
+        llr = (ek @ ek - (ek - dy) @ (ek - dy)) / (2.0 * c.noise_std ** 2)  # ln p(y | alt) / p(y | truth)
         out[k] = (prior + llr > 0) if arrived[k] else (prior - llr > 0)
     return out
 
