@@ -70,7 +70,7 @@ class CubicKernel:
     orders call ``flow``.
     """
 
-    __slots__ = ("effect", "plant", "dt", "n", "coef", "jn0", "jy", "jv")
+    __slots__ = ("effect", "plant", "dt", "n", "coef", "jn0", "jy", "jv", "big")
 
     def __init__(self, effect, plant: LtiPlant, dt: float):
         self.effect, self.plant, self.dt = effect, plant, float(dt)
@@ -82,11 +82,21 @@ class CubicKernel:
         self.jy = 3.0 * nb * abs(effect.k3)
         self.jv = 3.0 * nb * abs(effect.c3) * float(np.linalg.norm(cv))
         self.coef = tuple(float(v) for v in np.concatenate([plant.A.ravel(), B, plant.C[0], cv]))
+        self.big = None
+        if self.n > 2:
+            # flow's balanced coordinates, as plain floats: (t, rows of A_b, B_b, C_b, c_v t, ||A_b||, ||B_b||,
+            # ||C_b||, ||c_v t||)
+            t, A_b, B_b, C_b, norm_a = _balanced(plant)
+            cv_b = cv * t
+            self.big = (tuple(float(v) for v in t), tuple(tuple(float(v) for v in row) for row in A_b),
+                        tuple(float(v) for v in B_b), tuple(float(v) for v in C_b), tuple(float(v) for v in cv_b),
+                        float(norm_a), float(np.linalg.norm(B_b)), float(np.linalg.norm(C_b)),
+                        float(np.linalg.norm(cv_b)))
 
     def step(self, x: np.ndarray, mode: int, u: float) -> tuple[np.ndarray, int]:
         """``flow(plant, x, mode, u, dt)``."""
         if self.n > 2:
-            return self.effect.flow(self.plant, x, mode, u, self.dt)
+            return self._step_balanced(x, mode, u)
         k3, c3 = self.effect.k3, self.effect.c3
         dt = self.dt
         if self.n == 1:
@@ -139,6 +149,37 @@ class CubicKernel:
             if not (math.isfinite(x0) and math.isfinite(x1)):
                 raise EffectError(_DIVERGED)
         return np.array([x0, x1]), mode
+
+    def _step_balanced(self, x, mode: int, u: float) -> tuple[np.ndarray, int]:
+        """:meth:`StateNonlinearity.flow` for orders above two, in plain floats (the same sub-step count and
+        stages, in the same balanced coordinates; only the order of the sums in a product differs)."""
+        t, A, B, C, cv, norm_a, nb, nc, ncv = self.big
+        k3, c3 = self.effect.k3, self.effect.c3
+        dt = self.dt
+        z = [float(xi) / ti for xi, ti in zip(x, t)]
+        y = sum(c * zi for c, zi in zip(C, z))
+        v = sum(c * zi for c, zi in zip(cv, z))
+        _check(y, v)
+        jn = norm_a + 3.0 * nb * (abs(k3) * y * y * nc + abs(c3) * v * v * ncv)
+        steps = int(min(max(math.ceil(dt * jn / RK_STEP), int(self.effect.substeps)), 100_000))
+        s = dt / steps
+        hs, s6 = 0.5 * s, s / 6.0
+
+        def rhs(z):
+            yy = sum(c * zi for c, zi in zip(C, z))
+            vv = sum(c * zi for c, zi in zip(cv, z))
+            w = u - k3 * yy * yy * yy - c3 * vv * vv * vv
+            return [sum(a * zi for a, zi in zip(row, z)) + b * w for row, b in zip(A, B)]
+
+        for _ in range(steps):
+            k1 = rhs(z)
+            k2 = rhs([zi + hs * ki for zi, ki in zip(z, k1)])
+            k3_ = rhs([zi + hs * ki for zi, ki in zip(z, k2)])
+            k4 = rhs([zi + s * ki for zi, ki in zip(z, k3_)])
+            z = [zi + s6 * (a + 2 * b + 2 * c + d) for zi, a, b, c, d in zip(z, k1, k2, k3_, k4)]
+            if not all(math.isfinite(zi) for zi in z):
+                raise EffectError(_DIVERGED)
+        return np.array([zi * ti for zi, ti in zip(z, t)]), mode
 
 
 _DIVERGED = "state_nonlinearity: the state diverged (softening spring past its turning point?)"
