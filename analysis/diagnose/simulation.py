@@ -304,14 +304,18 @@ def predict_state(seg: Segment, effects=(), lost=None, refine: bool = False) -> 
     return apply_outputs(effects, r.output(x0)), x0
 
 
-def fold_x0(y, y_forced, O, effects, level: float) -> np.ndarray:
+def fold_x0(y, y_forced, O, effects, level: float, head: bool = True) -> np.ndarray:
     """``x0`` of a linear response ``y_forced + O x0`` seen through output maps that fold it at ``level``.
 
     Why: ``|v - level|`` hides the sign of ``v``, so no linear fit finds
     ``x0``. Least squares through the maps (:func:`apply_outputs` of
     ``effects``), from the linear estimates that take the output before the
-    fold as lying above and as lying below it, on the whole record and on its
-    first samples (where the initial state shows most); the best is kept.
+    fold as lying above and as lying below it, on the whole record and (with
+    ``head``) on its first samples, where the initial state shows most; the
+    best is kept. The ``absolute_output`` candidate fits without ``head``:
+    with it, the fold's extra freedom per block let a fold far in the tail
+    win on the F-16 vibration record; a model file's own fold is fitted with
+    it (a record crossing the fold from a start below it needs it, tested).
     """
     y = np.asarray(y, float)
     maps = split_stages(effects)["output"]
@@ -326,7 +330,7 @@ def fold_x0(y, y_forced, O, effects, level: float) -> np.ndarray:
 
     best = None
     m = min(y.size, max(4 * O.shape[1], 10))
-    for part in (slice(None), slice(0, m)):
+    for part in (slice(None), slice(0, m)) if head else (slice(None),):
         for sign in (1.0, -1.0):
             x, *_ = np.linalg.lstsq(O[part], (level + sign * (y - level) - y_forced)[part], rcond=None)
             out = least_squares(res, x, jac=jac, max_nfev=20 * (x.size + 1))

@@ -39,7 +39,7 @@ def _responses(seg) -> list:
 def _block(part, r, level: float) -> tuple[np.ndarray, np.ndarray]:
     """Prediction and ``x0`` of one contiguous block (nominal response ``r``) with the fold at ``level``."""
     fold = AbsoluteOutput(level)
-    x = fold_x0(part.y, r.y_forced, r.O, (fold,), level)
+    x = fold_x0(part.y, r.y_forced, r.O, (fold,), level, head=False)
     return fold.map_output(r.y_forced + r.O @ x), x
 
 
