@@ -23,29 +23,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
+from jitterloop.plant.effects.packet_loss import hold_lost
+
 __all__ = ["applied_of", "refine_losses", "likely_windows", "log_posterior"]
 
 
-def applied_of(u, lost, u_init: float | None = None) -> np.ndarray:
-    """The applied input of a loss pattern: ``u(k)``, or the value held before when command ``k`` is lost.
-
-    ``u_init`` is held before the first command (default ``u[0]``, the
-    diagnosis's convention).
-
-    Examples
-    --------
-    >>> applied_of([1.0, 2.0, 3.0, 4.0], [False, True, True, False]).tolist()
-    [1.0, 1.0, 1.0, 4.0]
-    """
+def applied_of(u, lost) -> np.ndarray:
+    """The applied input of a loss pattern (:func:`jitterloop.plant.effects.packet_loss.hold_lost`), ``u[0]``
+    held before the first command (the diagnosis's convention)."""
     u = np.asarray(u, float)
-    lost = np.asarray(lost, bool)
-    a = np.empty(u.size)
-    held = float(u[0]) if u_init is None else float(u_init)
-    for k in range(u.size):
-        if not lost[k]:
-            held = float(u[k])
-        a[k] = held
-    return a
+    return hold_lost(u, lost, u_init=float(u[0]) if u.size else 0.0)
 
 
 def log_posterior(u, r0, g, d: int, sigma2: float, p: float, lost) -> float:
