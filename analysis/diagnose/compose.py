@@ -360,18 +360,7 @@ def _descend(members: list, seg: Segment) -> list:
     A re-fit is kept only when the whole composition, simulated in its own
     order, fits the estimation data better.
     """
-    members = list(members)
-    cost = segment_sse(seg, _effects(members))
-    for j in range(len(members) - 1):
-        others = members[:j] + members[j + 1:]
-        f = fit_member(members[j].effect, seg, _effects(others), members[j])
-        if f is None or f is members[j]:
-            continue
-        trial = members[:j] + [f] + members[j + 1:]
-        c = segment_sse(seg, _effects(trial))
-        if c < cost:
-            members, cost = trial, c
-    return members
+    return _pass(members, seg, len(members) - 1)
 
 
 def _pays(new: Judged, old: Judged, ctx: Context) -> bool:
@@ -523,10 +512,12 @@ def refit_all(members: list, seg: Segment, passes: int = REFIT_PASSES) -> list:
     return members
 
 
-def _pass(members: list, seg: Segment) -> list:
+def _pass(members: list, seg: Segment, count: int | None = None) -> list:
+    """Each of the first ``count`` members (default all) re-fitted with the others fixed, kept when the whole
+    composition fits ``seg`` better."""
     members = list(members)
     cost = segment_sse(seg, _effects(members))
-    for j in range(len(members)):
+    for j in range(len(members) if count is None else count):
         others = members[:j] + members[j + 1:]
         f = fit_member(members[j].effect, seg, _effects(others), members[j])
         if f is None or f is members[j]:
